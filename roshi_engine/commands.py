@@ -257,3 +257,61 @@ def import_data(args: argparse.Namespace) -> int:
     for line in report.lines():
         print(line)
     return 0
+
+
+def _nearest_marker(session: str, at: str) -> dict:
+    from roshi_engine.session.edit import effective_markers
+    from roshi_engine.session.manifest import read_manifest
+    from roshi_engine.session.markers import read_events, resolve_at
+    t = resolve_at(at, read_manifest(session)["started_utc_ns"])
+    markers = effective_markers(read_events(session))
+    if not markers:
+        raise RoshiError(f"{session}: the session has no markers", field="marker")
+    best = min(markers, key=lambda mk: abs(mk["t_utc_ns"] - t))
+    if abs(best["t_utc_ns"] - t) > 100_000_000:
+        raise RoshiError(f"{session}: no marker within 0.1 s of {at!r}", field="marker")
+    return best
+
+
+def marker(args: argparse.Namespace) -> int:
+    """`roshi marker`: add (--at, --label), edit (--edit T [--label] [--at]) or delete (--delete T)."""
+    from roshi_engine.session.edit import edit_marker
+    from roshi_engine.session.markers import add_marker
+    if args.edit and args.delete:
+        raise RoshiError("give --edit or --delete, not both", field="--edit")
+    if args.edit or args.delete:
+        target = _nearest_marker(args.session, args.edit or args.delete)
+        ev = edit_marker(args.session, target_t_utc_ns=target["t_utc_ns"], target_label=target["label"],
+                         new_label=args.label, new_at=args.at if args.edit else None,
+                         delete=bool(args.delete))
+        what = "deleted" if args.delete else "changed"
+        print(f"marker '{target['label']}' at {target['t_utc_ns']} ns {what} in {args.session}"
+              + (f" (now '{ev.get('new_label', target['label'])}' at "
+                 f"{ev.get('new_t_utc_ns', target['t_utc_ns'])} ns)" if not args.delete else ""))
+        return 0
+    if args.at is None or args.label is None:
+        raise RoshiError("adding a marker needs --at and --label", field="--at")
+    m = add_marker(args.session, args.at, args.label)
+    print(f"marker '{m['label']}' at {m['t_utc_ns']} ns added to {args.session}")
+    return 0
+
+
+def trim_or_split(args: argparse.Namespace) -> int:
+    """`roshi trim` / `roshi split` (session.edit)."""
+    from roshi_engine.session.edit import split_session, trim_session
+    from roshi_engine.session.manifest import read_manifest
+    from roshi_engine.session.markers import resolve_at
+    man = read_manifest(args.session)
+    start = man["started_utc_ns"]
+    if args.command == "trim":
+        a = resolve_at(args.from_t, start)
+        b = resolve_at(args.to_t, start) if args.to_t is not None else (man["stopped_utc_ns"] or start)
+        out = trim_session(args.session, args.out, a, b)
+        print(f"{out}: {(min(b, man['stopped_utc_ns'] or b) - max(a, start)) / 1e9:.2f} s of {args.session}")
+        return 0
+    at = None if args.at is None else [resolve_at(t, start) for t in args.at]
+    parts = split_session(args.session, args.out_root, at)
+    for p in parts:
+        m = read_manifest(p)
+        print(f"{p}: {(m['stopped_utc_ns'] - m['started_utc_ns']) / 1e9:.2f} s")
+    return 0

@@ -23,7 +23,7 @@ from roshi_engine.session.manifest import lock_is_live, read_manifest
 
 EVENTS_NAME = "events.jsonl"
 EVENT_KINDS = ("start", "stop", "marker", "protocol", "disconnected", "reconnected", "gap",
-               "disk_full", "error", "recovered", "note")
+               "disk_full", "error", "recovered", "note", "marker_edit")
 """The documented kinds of events (docs/formats.md#events-log). Other kinds are accepted if
 they are lower-case identifiers (readers must skip kinds they do not know)."""
 _KIND = re.compile(r"^[a-z][a-z0-9_]{0,63}$")

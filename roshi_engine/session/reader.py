@@ -372,9 +372,10 @@ class Session:
         return read_events(self.path)
 
     def markers(self) -> list[dict[str, Any]]:
-        """The marker events (live and added after), sorted by time."""
-        return sorted((e for e in self.events() if e["kind"] == "marker"),
-                      key=lambda e: e["t_utc_ns"])
+        """The markers (live and added after) with `marker_edit` events applied, sorted by time:
+        {"t_utc_ns", "label", "source", "edited"} (`session.edit.effective_markers`)."""
+        from roshi_engine.session.edit import effective_markers
+        return effective_markers(self.events())
 
     def raw_chunks(self) -> Iterator[tuple[int, bytes]]:
         """`(t_arrival_ns, data)` of every transport read, for decoding the take again."""
