@@ -59,11 +59,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("session", metavar="SESSION")
     p.add_argument("--json", action="store_true", help="one JSON object (keys: docs/formats.md)")
 
-    p = sub.add_parser("marker", help="add a marker to a recorded session")
+    p = sub.add_parser("marker", help="add, rename, move or delete a marker of a recorded session")
     p.add_argument("session", metavar="SESSION")
-    p.add_argument("--at", required=True,
-                   help="seconds from the take start, or an ISO-8601 UTC time")
-    p.add_argument("--label", required=True)
+    p.add_argument("--at", help="seconds from the take start, or an ISO-8601 UTC time: where to add "
+                   "the marker (or, with --edit, its new time)")
+    p.add_argument("--label", help="the marker's text (with --edit: its new text)")
+    p.add_argument("--edit", metavar="T", help="change the marker nearest to T (within 0.1 s)")
+    p.add_argument("--delete", metavar="T", help="delete the marker nearest to T (within 0.1 s)")
+
+    p = sub.add_parser("trim", help="write the part of a take between two times as a new session")
+    p.add_argument("session", metavar="SESSION")
+    p.add_argument("--from", dest="from_t", default="0", help="start: seconds from the take start "
+                   "or ISO-8601 UTC (default: the start)")
+    p.add_argument("--to", dest="to_t", default=None, help="end (default: the end of the take)")
+    p.add_argument("--out", required=True, help="the new session folder")
+
+    p = sub.add_parser("split", help="split a take at its markers (or given times) into new sessions")
+    p.add_argument("session", metavar="SESSION")
+    p.add_argument("--out-root", required=True, help="folder for the parts (<name>_partNN)")
+    p.add_argument("--at", action="append", default=None,
+                   help="split time (seconds from the start or ISO UTC); repeat; default: the markers")
 
     p = sub.add_parser("tracker", help="commands to one tracker through the dongle")
     tsub = p.add_subparsers(dest="tracker_command", required=True, metavar="ACTION")
@@ -225,10 +240,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(json.dumps(info) if args.json else format_info(info))
         return 0
     if args.command == "marker":
-        from roshi_engine.session.markers import add_marker
-        m = add_marker(args.session, args.at, args.label)
-        print(f"marker '{m['label']}' at {m['t_utc_ns']} ns added to {args.session}")
-        return 0
+        return commands.marker(args)
+    if args.command in ("trim", "split"):
+        return commands.trim_or_split(args)
     if args.command == "tracker":
         return commands.tracker(args)
     if args.command == "profile":
