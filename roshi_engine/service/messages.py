@@ -34,7 +34,7 @@ from typing import Any, ClassVar, Literal, Union
 from roshi_engine.errors import RoshiError
 from roshi_engine.link.registry import TrackerStatus
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """Version of this protocol ("v" of every envelope). Any change to a message bumps it; the
 engine refuses a hello with another version."""
 MAX_FRAME_BYTES = 16 * 1024 * 1024
@@ -46,6 +46,9 @@ LinkProtocol = Literal["auto", "ascii", "binary"]
 SimProtocol = Literal["ascii", "binary"]
 Motion = Literal["walk", "squat", "wave", "mixed"]
 LogLevel = Literal["debug", "info", "warning", "error"]
+JobState = Literal["queued", "running", "done", "failed", "cancelled"]
+CalibrationMethodName = Literal["auto", "vision", "pose", "motion"]
+Device = Literal["cpu", "cuda"]
 WarningKind = Literal["tracker_lost", "tracker_back", "battery_low", "link_lost", "link_back",
                       "disk_low", "disk_full"]
 
@@ -428,6 +431,164 @@ class Shutdown(Command):
 
 
 # ------------------------------------------------------------------------------------------------
+# jobs: long tasks the engine runs in a worker process (service.jobs), one at a time, in order
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JobCommand(Command):
+    """Base of the commands that queue a job; the reply is {"job_id": int} at once and the job
+    reports through `JobEvent`s."""
+
+
+@dataclass(frozen=True)
+class Calibrate(JobCommand):
+    """`roshi calibrate`: a new calibration version of a session."""
+
+    TYPE: ClassVar[str] = "calibrate"
+    session: str
+    """The session folder."""
+    method: CalibrationMethodName = "auto"
+    """Calibration method; "auto" picks the best the session's data allows."""
+    from_t: str | None = None
+    """Apply from this time (seconds from the take start or ISO UTC); None: the take start."""
+
+
+@dataclass(frozen=True)
+class CheckCalibration(JobCommand):
+    """`roshi check-calibration`: the drift/slip monitor over a session."""
+
+    TYPE: ClassVar[str] = "check_calibration"
+    session: str
+    """The session folder."""
+
+
+@dataclass(frozen=True)
+class Process(JobCommand):
+    """`roshi process`: body motion for sessions (a queue; takes done with the same inputs skipped)."""
+
+    TYPE: ClassVar[str] = "process"
+    sessions: tuple[str, ...]
+    """Session folders (or folders of sessions)."""
+    method: str = "roshi"
+    """Pose method (pose.methods.METHOD_NAMES)."""
+    prior: str | None = None
+    """Motion prior path; None: the shipped prior."""
+    device: Device = "cpu"
+    """Torch device."""
+    force: bool = False
+    """Process again even when up to date."""
+
+
+@dataclass(frozen=True)
+class Export(JobCommand):
+    """`roshi export`: write a session's body motion in a format."""
+
+    TYPE: ClassVar[str] = "export"
+    session: str
+    """The session folder."""
+    format: str
+    """Export format (docs/export.md)."""
+    out: str
+    """Output file or folder."""
+    fps: float = 30.0
+    """Output frame rate."""
+    method: str | None = None
+    """Which processing result; None: the latest."""
+
+
+@dataclass(frozen=True)
+class Retarget(JobCommand):
+    """`roshi retarget`: the session's motion on a robot."""
+
+    TYPE: ClassVar[str] = "retarget"
+    session: str
+    """The session folder."""
+    out: str
+    """Output CSV path."""
+    robot: str = "unitree_g1"
+    """Robot name."""
+    robot_model: str | None = None
+    """Robot model folder/MJCF; None: MENAGERIE_ROOT or the menagerie cache."""
+    fps: float = 30.0
+    """Output frame rate."""
+
+
+@dataclass(frozen=True)
+class TrimSession(JobCommand):
+    """`roshi trim`: a new session holding [from_t, to_t] of a take."""
+
+    TYPE: ClassVar[str] = "trim_session"
+    session: str
+    """The source session folder."""
+    out: str
+    """The new session folder."""
+    from_t: str = "0"
+    """Start (seconds from the take start or ISO UTC)."""
+    to_t: str | None = None
+    """End; None: the end of the take."""
+
+
+@dataclass(frozen=True)
+class SplitSession(JobCommand):
+    """`roshi split`: new sessions between the markers (or given times)."""
+
+    TYPE: ClassVar[str] = "split_session"
+    session: str
+    """The source session folder."""
+    out_root: str
+    """Folder for the parts."""
+    at: tuple[str, ...] = ()
+    """Split times; empty: the markers."""
+
+
+@dataclass(frozen=True)
+class WriteRerun(JobCommand):
+    """`roshi view`: write the session's .rrd and (spawn=True) open the rerun viewer on it."""
+
+    TYPE: ClassVar[str] = "write_rerun"
+    session: str
+    """The session folder."""
+    out: str | None = None
+    """The .rrd path; None: <session>/viz/session.rrd."""
+    spawn: bool = True
+    """Start the rerun viewer process on the file."""
+
+
+@dataclass(frozen=True)
+class CancelJob(Command):
+    """Cancel a queued or running job; result {"job_id", "state"}."""
+
+    TYPE: ClassVar[str] = "cancel_job"
+    job_id: int
+    """The job."""
+
+
+@dataclass(frozen=True)
+class ListJobs(Command):
+    """Jobs of this engine run; result {"jobs": [JobEvent bodies]}."""
+
+    TYPE: ClassVar[str] = "list_jobs"
+
+
+@dataclass(frozen=True)
+class EditMarker(Command):
+    """Rename, move or delete a marker of a recorded session (append-only, session.edit)."""
+
+    TYPE: ClassVar[str] = "edit_marker"
+    session: str
+    """The session folder."""
+    target_t_utc_ns: int
+    """Time of the marker to change."""
+    new_label: str | None = None
+    """New text."""
+    new_at: str | None = None
+    """New time (seconds from the take start or ISO UTC)."""
+    delete: bool = False
+    """Delete the marker."""
+
+
+# ------------------------------------------------------------------------------------------------
 # reply
 # ------------------------------------------------------------------------------------------------
 
@@ -576,14 +737,38 @@ class LogEvent(Event):
     """One line."""
 
 
+@dataclass(frozen=True)
+class JobEvent(Event):
+    """State of a job: sent when it is queued, starts, progresses (at most ~5 Hz), and ends."""
+
+    TYPE: ClassVar[str] = "job"
+    job_id: int
+    """The job (reply of the command that queued it)."""
+    kind: str
+    """The command type that queued it ("process", "export", ...)."""
+    state: JobState
+    """queued, running, done, failed or cancelled."""
+    fraction: float | None = None
+    """Progress 0..1; None if unknown."""
+    message: str = ""
+    """What it is doing (one line)."""
+    result: dict[str, Any] | None = None
+    """What the job returns, when done."""
+    error: str | None = None
+    """One-line error, when failed."""
+    args: dict[str, Any] | None = None
+    """The command's body."""
+
+
 COMMANDS: dict[str, type[Command]] = {c.TYPE: c for c in (
     Hello, Ping, ConnectDongle, DisconnectDongle, StartSimulator, StopSimulator, StartRecording,
     StopRecording, AddMarker, Identify, ResetTracker, ListSessions, SessionInfo, GetState,
-    Shutdown)}
+    Shutdown, Calibrate, CheckCalibration, Process, Export, Retarget, TrimSession, SplitSession,
+    WriteRerun, CancelJob, ListJobs, EditMarker)}
 """Command classes by type name."""
 EVENTS: dict[str, type[Event]] = {e.TYPE: e for e in (
     TrackerStatusEvent, LiveSamplesEvent, RecordingStateEvent, LinkStateEvent, WarningEvent,
-    ProgressEvent, ErrorEvent, LogEvent)}
+    ProgressEvent, ErrorEvent, LogEvent, JobEvent)}
 """Event classes by type name."""
 MESSAGE_TYPES: dict[str, type[Message]] = {**COMMANDS, Reply.TYPE: Reply, **EVENTS}
 """Every message class by type name."""

@@ -509,7 +509,13 @@ class Engine:
             "identify": self._cmd_identify, "reset_tracker": self._cmd_reset_tracker,
             "list_sessions": self._cmd_list_sessions, "session_info": self._cmd_session_info,
             "get_state": self._cmd_get_state, "shutdown": self._cmd_shutdown,
+            "cancel_job": self._cmd_cancel_job, "list_jobs": self._cmd_list_jobs,
+            "edit_marker": self._cmd_edit_marker,
         }
+        for name, cls in m.COMMANDS.items():
+            if issubclass(cls, m.JobCommand):
+                self._handlers[name] = self._cmd_submit_job
+        self._job_manager: Any = None
         missing = set(m.COMMANDS) - set(self._handlers) - {"hello"}
         assert not missing, missing
 
@@ -621,6 +627,8 @@ class Engine:
             except OSError:
                 pass
             self._close_conn(conn)
+        if self._job_manager is not None:
+            self._job_manager.close()
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
         if self._listener is not None:
@@ -679,6 +687,8 @@ class Engine:
                 self._broadcast(self._link_state())
             elif kind == "disk_full":
                 self._on_disk_full(item[1])
+            elif kind == "job":
+                self._broadcast(m.JobEvent(**item[1]))
             elif kind == "capture_error":
                 self.log("error", item[1])
                 self._broadcast(m.ErrorEvent(message=item[1]))
@@ -1229,6 +1239,33 @@ class Engine:
             "simulator": dict(link.sim_config) if link is not None and link.sim_config
             else None,
         }
+
+    # -- jobs (service.jobs: worker processes, one at a time) -----------------------------------
+    def _jobs(self) -> Any:
+        if self._job_manager is None:
+            from roshi_engine.service.jobs import JobManager
+            self._job_manager = JobManager(lambda rec: self._post(("job", rec.event_body())))
+        return self._job_manager
+
+    def _cmd_submit_job(self, msg: m.JobCommand) -> dict[str, Any]:
+        rec = self._jobs().submit(msg.TYPE, msg.body())
+        self.log("info", f"job {rec.job_id} queued: {msg.TYPE}")
+        return {"job_id": rec.job_id}
+
+    def _cmd_cancel_job(self, msg: m.CancelJob) -> dict[str, Any]:
+        rec = self._jobs().cancel(msg.job_id)
+        if rec is None:
+            raise RoshiError(f"is {msg.job_id}; no such job", field="job_id")
+        return {"job_id": rec.job_id, "state": rec.state}
+
+    def _cmd_list_jobs(self, msg: m.ListJobs) -> dict[str, Any]:
+        return {"jobs": [r.event_body() for r in self._jobs().jobs()]}
+
+    def _cmd_edit_marker(self, msg: m.EditMarker) -> _Deferred:
+        from roshi_engine.session.edit import edit_marker
+        return _Deferred(self._pool().submit(
+            edit_marker, msg.session, target_t_utc_ns=msg.target_t_utc_ns, new_label=msg.new_label,
+            new_at=msg.new_at, delete=msg.delete))
 
     def _cmd_shutdown(self, msg: m.Shutdown) -> dict[str, Any]:
         self.request_stop("shutdown requested by a client")

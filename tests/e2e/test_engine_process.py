@@ -283,7 +283,7 @@ def test_wrong_token_and_bad_messages_are_rejected(engine):
     s.sendall(m.encode_frame(m.Hello(token=info.token, client="raw"), 1))
     reply, _ = _raw_reply(s)
     assert reply.ok and reply.result["protocol_version"] == m.PROTOCOL_VERSION
-    bad = json.dumps({"v": 1, "type": "start_recording", "id": 2,
+    bad = json.dumps({"v": m.PROTOCOL_VERSION, "type": "start_recording", "id": 2,
                       "body": {"session_dir": "/x", "height_m": "tall"}}).encode()
     s.sendall(m.HEADER.pack(len(bad)) + bad)
     dec = m.FrameDecoder()

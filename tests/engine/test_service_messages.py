@@ -141,11 +141,23 @@ CONTRACT = {
     "progress": {"task", "fraction", "message"},
     "error": {"message"},
     "log": {"level", "message"},
+    "calibrate": {"session", "method", "from_t"},
+    "check_calibration": {"session"},
+    "process": {"sessions", "method", "prior", "device", "force"},
+    "export": {"session", "format", "out", "fps", "method"},
+    "retarget": {"session", "out", "robot", "robot_model", "fps"},
+    "trim_session": {"session", "out", "from_t", "to_t"},
+    "split_session": {"session", "out_root", "at"},
+    "write_rerun": {"session", "out", "spawn"},
+    "cancel_job": {"job_id"},
+    "list_jobs": set(),
+    "edit_marker": {"session", "target_t_utc_ns", "new_label", "new_at", "delete"},
+    "job": {"job_id", "kind", "state", "fraction", "message", "result", "error", "args"},
 }
 
 
 def test_message_types_and_fields_match_the_contract():
-    assert m.PROTOCOL_VERSION == 1
+    assert m.PROTOCOL_VERSION == 2
     assert {t: {f.name for f in fields(c)} for t, c in m.MESSAGE_TYPES.items()} == CONTRACT
     assert all(c.KIND == "command" for c in m.COMMANDS.values())
     assert all(c.KIND == "event" for c in m.EVENTS.values())
@@ -175,9 +187,9 @@ def test_every_message_round_trips_through_a_frame(cls, data, mid):
 
 
 def test_defaults_fill_missing_optional_fields():
-    msg, mid = m.parse_message({"v": 1, "type": "connect_dongle", "id": 3, "body": {}})
+    msg, mid = m.parse_message({"v": 2, "type": "connect_dongle", "id": 3, "body": {}})
     assert msg == m.ConnectDongle(port=None, protocol="auto", profile=None) and mid == 3
-    msg, _ = m.parse_message({"v": 1, "type": "start_recording", "id": 1,
+    msg, _ = m.parse_message({"v": 2, "type": "start_recording", "id": 1,
                               "body": {"session_dir": "/data/take", "height_m": 2}})
     assert msg.height_m == 2.0 and isinstance(msg.height_m, float) and msg.subject == ""
 
@@ -200,7 +212,7 @@ def test_int_keyed_maps_travel_as_string_keys():
     assert body["quats"] == {"7": [1.0, 0.0, 0.0, 0.0]} and body["arrival_ns"] == {"7": 4}
     body["quats"] = {"seven": [1, 0, 0, 0]}
     with pytest.raises(m.ProtocolError, match="live_samples.quats"):
-        m.parse_message({"v": 1, "type": "live_samples", "id": None, "body": body})
+        m.parse_message({"v": 2, "type": "live_samples", "id": None, "body": body})
 
 
 # ------------------------------------------------------------------------------------------------
@@ -243,7 +255,7 @@ def test_unknown_things_are_rejected():
     m.parse_message(ok)
     for env, where in [
         ({**ok, "type": "format_disk"}, "unknown message type"),
-        ({**ok, "v": 2}, "field 'v'"),
+        ({**ok, "v": 1}, "field 'v'"),
         ({**ok, "v": True}, "field 'v'"),
         ({k: v for k, v in ok.items() if k != "v"}, "field 'v'"),
         ({**ok, "id": "1"}, "field 'id'"),
@@ -268,7 +280,7 @@ def test_non_finite_floats_never_travel():
     with pytest.raises(m.ProtocolError, match="elapsed_s"):
         m.encode_frame(m.RecordingStateEvent(recording=True, elapsed_s=math.nan))
     with pytest.raises(m.ProtocolError, match="finite"):
-        m.parse_message({"v": 1, "type": "progress", "id": None,
+        m.parse_message({"v": 2, "type": "progress", "id": None,
                          "body": {"task": "x", "fraction": math.inf}})
     payload = b'{"v":1,"type":"progress","id":null,"body":{"task":"x","fraction":NaN}}'
     with pytest.raises(m.ProtocolError, match="not JSON"):
@@ -325,4 +337,4 @@ def test_header_is_four_bytes_big_endian():
     frame = m.encode_frame(m.Ping(), 1)
     n = int.from_bytes(frame[:4], "big")
     assert n == len(frame) - 4
-    assert json.loads(frame[4:]) == {"v": 1, "type": "ping", "id": 1, "body": {}}
+    assert json.loads(frame[4:]) == {"v": 2, "type": "ping", "id": 1, "body": {}}
