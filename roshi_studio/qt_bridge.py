@@ -34,7 +34,7 @@ PING_TIMEOUT_S = 2.0
 WATCHDOG_MS = 250
 """How often the bridge checks the connection (ms)."""
 
-_QUERY_TYPES = frozenset({msg.ListSessions.TYPE, msg.SessionInfo.TYPE})
+_QUERY_TYPES = frozenset({msg.ListSessions.TYPE, msg.SessionInfo.TYPE, msg.EditMarker.TYPE})
 """Commands that may take long (reading sessions): sent on their own worker thread so they
 never delay start/stop/marker."""
 
@@ -47,6 +47,7 @@ _EVENT_SIGNALS = {
     msg.ProgressEvent.TYPE: "progress",
     msg.ErrorEvent.TYPE: "error",
     msg.LogEvent.TYPE: "log",
+    msg.JobEvent.TYPE: "job",
 }
 """Event type → name of the bridge signal that re-emits it."""
 
@@ -132,6 +133,8 @@ class EngineBridge(QObject):
     """`ErrorEvent`."""
     log = Signal(object)
     """`LogEvent`."""
+    job = Signal(object)
+    """`JobEvent` (engine jobs: calibrate, process, export, ...)."""
     engine_connected = Signal(dict)
     """A (new) engine answers: the `get_state` result. Emitted on every (re)connection."""
     engine_lost = Signal(str)
