@@ -15,8 +15,13 @@ This is the only module that logs to Rerun: `write_session_rrd` reads a session 
 - `events/markers`, `events/gaps` (logged gap events and gaps found in the sample times, the
   `roshi info` rule) and `events/log` (every other event) as text-log rows on `utc`;
 - the head trajectory, if `imports/aria/head_trajectory.arrow` or
-  `imports/tum/head_trajectory.arrow` exists, as `world/glasses/cpf` transforms (T_world_cpf,
+  `imports/roshi_reference/head_trajectory.arrow` or `imports/tum/head_trajectory.arrow` exists, as `world/glasses/cpf` transforms (T_world_cpf,
   valid rows only) plus a static line strip `world/glasses/path`;
+- body motion of every processing result (`pose/<method>/pose.npz`) as
+  `world/body/<method>/bones` line strips (21 parent→child segments per frame) and
+  `world/body/<method>/joints` points (22 per frame), valid frames only, on `utc`, plus the
+  pelvis transform `world/body/<method>/pelvis` (the SMPL root pose, wxyz → xyzw); the body
+  lives in the SLAM world like the glasses, so both line up in the 3D view;
 - egocentric video where a session carries one (`imports/<kind>/video.mp4` with
   `rgb_frames.arrow` or `frames.arrow` giving `t_utc_ns` per `frame_index`) as an AssetVideo
   at `world/glasses/rgb` and frame references on `utc`;
@@ -53,7 +58,7 @@ APPLICATION_ID = "roshi"
 """Rerun application id of every roshi recording."""
 DEFAULT_RELPATH = Path("viz") / "session.rrd"
 """Where `write_session_rrd` writes by default, relative to the session folder."""
-HEAD_IMPORTS = ("aria", "tum")
+HEAD_IMPORTS = ("aria", "roshi_reference", "tum")
 """`imports/<kind>/head_trajectory.arrow` looked for, in this order (first found is used)."""
 VIDEO_IMPORTS = ("aria", "roshi_reference", "tum")
 """`imports/<kind>/video.mp4` looked for, in this order."""
@@ -220,6 +225,40 @@ def _log_head(rec: rr.RecordingStream, path: Path) -> None:
     rec.log("world/glasses/path", rr.LineStrips3D([T[ok, 4:]]), static=True)
 
 
+def _log_bodies(rec: rr.RecordingStream, session_dir: Path) -> list[str]:
+    """Every pose result of the session (module docstring); returns the methods logged."""
+    from roshi_engine.body.topology import PARENTS
+    from roshi_engine.pose.result import list_pose_results, read_pose_npz
+    done = []
+    for entry in list_pose_results(session_dir):
+        try:
+            res = read_pose_npz(entry["path"])
+        except RoshiError:
+            continue  # a broken result is not a reason to fail the whole recording
+        ok = res.valid & np.all(np.isfinite(res.joints_world), axis=(1, 2))
+        if not ok.any():
+            continue
+        J = res.joints_world[ok]
+        n = J.shape[0]
+        child = np.arange(1, 22)
+        par = np.array(PARENTS[1:])
+        segs = np.stack([J[:, par], J[:, child]], axis=2).reshape(n * 21, 2, 3)
+        base = f"world/body/{res.method}"
+        idx = [_utc_index(res.t_ns[ok])]
+        rec.send_columns(f"{base}/bones", indexes=idx,
+                         columns=rr.LineStrips3D.columns(strips=list(segs)).partition([21] * n))
+        rec.send_columns(f"{base}/joints", indexes=idx,
+                         columns=rr.Points3D.columns(positions=J.reshape(-1, 3)).partition([22] * n))
+        T = res.T_world_root[ok]
+        rec.send_columns(f"{base}/pelvis", indexes=idx,
+                         columns=rr.Transform3D.columns(
+                             translation=T[:, 4:].astype(np.float32),
+                             quaternion=quat_wxyz_to_xyzw(T[:, :4]).astype(np.float32)))
+        rec.log(f"{base}/pelvis", rr.TransformAxes3D(axis_length=0.15), static=True)
+        done.append(res.method)
+    return done
+
+
 def _frame_times(folder: Path) -> tuple[Path, np.ndarray, np.ndarray] | None:
     for name in ("rgb_frames.arrow", "frames.arrow"):
         p = folder / name
@@ -333,6 +372,7 @@ def write_session_rrd(session_dir: str | Path, out_path: str | Path | None = Non
         head = find_head_trajectory(session.path)
         if head is not None:
             _log_head(rec, head)
+        _log_bodies(rec, session.path)
         _log_video(rec, session.path)
         rec.send_blueprint(session_blueprint(segments))
         rec.flush()

@@ -300,3 +300,34 @@ def test_no_global_recording_left_behind(take, tmp_path):
     write_session_rrd(take["session"], tmp_path / "g.rrd")
     assert rr.get_global_data_recording() is None
     assert rr.get_thread_local_data_recording() is None
+
+
+def test_body_motion_is_logged_per_method(tmp_path):
+    from roshi_engine.body.fk import fk_numpy
+    from roshi_engine.body.skeleton import default_skeleton
+    from roshi_engine.pose.result import PoseResult, save_pose_result
+    session = tmp_path / "take"
+    rec = SessionRecorder.create(session, profile=reference_profile(), protocol="binary", port="sim",
+                                 timestamps={})
+    rec.close()
+    sk = default_skeleton(1.7)
+    T = 12
+    R_loc = np.broadcast_to(np.eye(3), (T, 21, 3, 3))
+    t_root = np.stack([np.linspace(0, 1, T), np.zeros(T), np.full(T, 0.95)], axis=1)
+    J, _ = fk_numpy(np.broadcast_to(np.eye(3), (T, 3, 3)), t_root, R_loc, sk.offsets_m)
+    valid = np.ones(T, bool)
+    valid[3] = False
+    q = np.zeros((T, 21, 4))
+    q[..., 0] = 1
+    res = PoseResult(t_ns=T0 + np.arange(T) * 33 * MS, body_quats=q,
+                     T_world_root=np.concatenate([np.tile([1.0, 0, 0, 0], (T, 1)), t_root], axis=1),
+                     joints_world=J, contacts=np.zeros((T, 21)), valid=valid, skeleton=sk,
+                     method="imu-naive", provenance={})
+    save_pose_result(session, res)
+    out = write_session_rrd(session)
+    by_path = _chunks(out)
+    assert _time_rows(by_path["/world/body/imu-naive/bones"]) == T - 1
+    pts = _column(by_path["/world/body/imu-naive/joints"], "Points3D:positions")
+    assert len(pts) == T - 1 and len(pts[0]) == 22
+    np.testing.assert_allclose(np.array(pts[0]), J[0], atol=1e-6)
+    assert _time_rows(by_path["/world/body/imu-naive/pelvis"]) == T - 1
