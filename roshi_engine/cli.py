@@ -217,12 +217,179 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default=None, metavar="FILE",
                    help="hardware profile TOML (default: the built-in RoSHI reference suit)")
 
+    p = sub.add_parser("synth", help="synthetic session with ground truth (gt.npz) from mocap "
+                                     "(BVH) or procedural motion")
+    p.add_argument("mocap", nargs="?", default=None, metavar="MOCAP", help="a .bvh clip")
+    p.add_argument("--motion", choices=("walk", "squat", "wave", "mixed"), default=None,
+                   help="procedural motion instead of a mocap file")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="seconds of motion after the calibration segment (procedural default "
+                        "20; mocap: at most this much of the clip)")
+    p.add_argument("--layout", choices=("session", "roshi"), default="session",
+                   help="session (default, needs --session) or a RoSHI reference recording "
+                        "folder (needs --out)")
+    p.add_argument("--session", default=None, metavar="DIR", help="new session folder")
+    p.add_argument("--out", default=None, metavar="DIR", help="new recording folder (--layout "
+                                                               "roshi)")
+    p.add_argument("--vrs", default=None, metavar="FILE",
+                   help="copy this Aria .vrs (its T_device_cpf is used) instead of writing "
+                        "device_calibration.json")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--noise-scale", type=float, default=None, metavar="X",
+                   help="multiply every noise level (0: a clean take; default 1)")
+    p.add_argument("--imu-noise-deg", type=float, default=None, metavar="DEG")
+    p.add_argument("--drift-deg-per-min", type=float, default=None, metavar="DEG")
+    p.add_argument("--slam-noise-cm", type=float, default=None, metavar="CM")
+    p.add_argument("--calibration-s", type=float, default=None, metavar="S",
+                   help="length of the calibration segment (default 20)")
+    p.add_argument("--height", type=float, default=None, metavar="M",
+                   help="body height for procedural motion (default 1.75)")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+
     p = sub.add_parser("demo", help="virtual suit → 20 s recorded session → summary")
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--protocol", choices=("ascii", "binary"), default="binary")
     p.add_argument("--motion", choices=("walk", "squat", "wave", "mixed"), default="mixed")
     p.add_argument("--out", default="sessions", help="folder for the demo session")
+    _add_prior_parser(sub)
+    _add_pose_parsers(sub)
+    _add_retarget_parser(sub)
     return parser
+
+
+def _add_retarget_parser(sub) -> None:
+    """`roshi retarget` (docs/retarget.md)."""
+    p = sub.add_parser("retarget", help="retarget a session's body motion to a robot (MuJoCo + "
+                                        "mink IK): tracker CSV, motion npz, readiness report")
+    p.add_argument("session", metavar="SESSION",
+                   help="session folder with a pose result (or an npz export)")
+    p.add_argument("--robot", default="unitree_g1", help="robot (default unitree_g1)")
+    p.add_argument("--out", required=True, metavar="PATH",
+                   help="output CSV (beside it: PATH stem .npz and .report.json)")
+    p.add_argument("--fps", type=float, default=30.0, help="output frame rate (Hz, default 30)")
+    p.add_argument("--robot-model", default=None, metavar="PATH",
+                   help="robot MJCF file or folder (default: $MENAGERIE_ROOT/<robot>, else the "
+                        "mujoco_menagerie package)")
+    p.add_argument("--method", default=None, help="pose result to use (default: most recent)")
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
+                   help="IK steps per frame (default 2)")
+    p.add_argument("--json", action="store_true", help="print the readiness report as JSON")
+
+
+def _add_prior_parser(sub) -> None:
+    """`roshi prior train|info` (the motion prior, docs/prior.md)."""
+    p = sub.add_parser("prior", help="train or inspect the motion prior (docs/prior.md)")
+    psub = p.add_subparsers(dest="prior_command", required=True, metavar="ACTION")
+    tp = psub.add_parser("train", help="train a prior on BVH mocap (prints step, loss, it/s, ETA)")
+    tp.add_argument("--bvh", nargs="+", required=True, metavar="DIR",
+                    help="folders (searched recursively) or files of BVH clips (30 fps)")
+    tp.add_argument("--out", required=True, metavar="PRIOR",
+                    help="output folder: prior.safetensors + prior.json + training state")
+    tp.add_argument("--config", choices=("small", "egoallo"), default="small")
+    tp.add_argument("--steps", type=int, default=None, help="planned steps (default 3000)")
+    tp.add_argument("--minutes", type=float, default=None,
+                    help="stop (with a checkpoint) after this many minutes")
+    tp.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    tp.add_argument("--split", default=None, metavar="FILE",
+                    help='JSON {"train": [...], "dev": [...], "test": [...]}; trains on "train" '
+                         "(default: the Bandai Namco benchmark split's train clips)")
+    tp.add_argument("--include", action="append", default=[], metavar="GLOB",
+                    help="only clips matching this glob (repeatable)")
+    tp.add_argument("--exclude", action="append", default=[], metavar="GLOB",
+                    help="leave out clips matching this glob (repeatable)")
+    tp.add_argument("--exclude-style", action="append", default=[], metavar="STYLE",
+                    help="leave out a Bandai Namco style, e.g. old (repeatable)")
+    tp.add_argument("--batch-size", type=int, default=None, help="windows per step (default 32)")
+    tp.add_argument("--lr", type=float, default=None, help="peak learning rate (default 5e-4)")
+    tp.add_argument("--checkpoint-every", type=int, default=None, help="steps (default 250)")
+    tp.add_argument("--seed", type=int, default=None)
+    tp.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    tp.add_argument("--cache", default=None, metavar="FILE",
+                    help="preprocessed-data cache (.npz; default <out>/train_data.npz)")
+    tp.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    ip = psub.add_parser("info", help="summary of a prior (roshi or EgoAllo checkpoint)")
+    ip.add_argument("path", nargs="?", default=None, metavar="PATH",
+                    help="prior folder (default: the shipped prior)")
+    ip.add_argument("--json", action="store_true")
+
+
+def _prior_command(args: argparse.Namespace) -> int:
+    if args.prior_command == "info":
+        from roshi_engine.pose.prior.checkpoint import prior_info
+        info = prior_info(args.path)
+        if args.json:
+            print(json.dumps(info))
+        else:
+            c = info["config"]
+            print(f"{info['kind']} prior {info['path']}")
+            print(f"  config {c['name']}: d={c['d_latent']} ffn={c['d_feedforward']} "
+                  f"heads={c['num_heads']} layers={c['encoder_layers']}+{c['decoder_layers']} "
+                  f"hands={c['include_hands']}; {info['num_parameters'] / 1e6:.2f} M parameters")
+            print(f"  sha256 {info['sha256']}; skeleton {info['skeleton_kind']}")
+            for k in ("name", "training_data", "license", "steps", "final_loss"):
+                if k in info["card"]:
+                    print(f"  {k}: {info['card'][k]}")
+        return 0
+    from dataclasses import replace
+
+    from roshi_engine.pose.prior.train import TrainConfig, train_prior
+    tc = TrainConfig()
+    changes = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
+                                 ("learning_rate", args.lr),
+                                 ("checkpoint_every", args.checkpoint_every),
+                                 ("seed", args.seed)) if v is not None}
+    summary = train_prior(args.bvh, args.out, config=args.config, train=replace(tc, **changes),
+                          minutes=args.minutes, resume=args.resume, split_file=args.split,
+                          include=args.include, exclude=args.exclude,
+                          exclude_styles=args.exclude_style, cache=args.cache,
+                          threads=args.threads, log=lambda s: print(s, flush=True))
+    print("\n".join(summary.lines()))
+    if args.json:
+        from dataclasses import asdict
+        print(json.dumps(asdict(summary)))
+    return 0
+
+
+def _add_pose_parsers(sub) -> None:
+    """`roshi process` (pose methods over takes) and `roshi export` (docs/pose.md)."""
+    from roshi_engine.export import FORMATS
+    from roshi_engine.pose.methods import METHOD_NAMES
+    p = sub.add_parser("process", help="run a pose method over sessions or folders of sessions")
+    p.add_argument("sessions", nargs="+", metavar="SESSION",
+                   help="session folders, or folders whose subfolders are sessions")
+    p.add_argument("--method", required=True, choices=METHOD_NAMES)
+    p.add_argument("--prior", default=None, metavar="PATH",
+                   help="motion prior folder (default: the shipped prior)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="method parameter (VALUE parsed as JSON, else a string; repeatable)")
+    p.add_argument("--force", action="store_true",
+                   help="process again even when inputs and parameters are unchanged")
+    p.add_argument("--json", action="store_true", help="print one JSON summary as the last line")
+    p = sub.add_parser("export", help="export a session's pose result (npz, ...)")
+    p.add_argument("session", metavar="SESSION")
+    p.add_argument("--format", required=True, choices=sorted(FORMATS))
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="output file (default: <session>/exports/<method>.<ext>)")
+    p.add_argument("--fps", type=float, default=30.0, help="output frame rate (Hz, default 30)")
+    p.add_argument("--method", default=None, choices=METHOD_NAMES,
+                   help="which result (default: the most recent)")
+    # format options (docs/export.md); each applies to the formats named in its help only
+    p.add_argument("--robot", default=None, help="robot-episode: retarget result to use "
+                   "(default: the only or newest one; '' for none)")
+    p.add_argument("--task", default=None, help="robot-episode: task text of the frames before "
+                   "the first marker (default 'human motion')")
+    p.add_argument("--video", default=None, choices=("auto", "reference", "none"),
+                   help="robot-episode: egocentric frames encoded into the episode (auto), "
+                   "referenced only, or left out")
+    p.add_argument("--blur-faces", action="store_true", default=None,
+                   help="robot-episode: blur faces in the encoded egocentric video")
+    p.add_argument("--consent", default=None, help="robot-episode: consent statement carried "
+                   "into the episode (default: the manifest's extra.consent)")
+    p.add_argument("--no-imu", dest="imu", action="store_false", default=None,
+                   help="mcap: leave out the tracker samples")
+    p.add_argument("--json", action="store_true")
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -299,8 +466,51 @@ def _dispatch(args: argparse.Namespace) -> int:
                                  paper=args.paper)
         print(report.summary())
         return 0
+    if args.command == "synth":
+        from roshi_engine.evaluation.synth import SynthConfig, run_synth
+        cfg = SynthConfig().with_overrides(
+            seed=args.seed, noise_scale=args.noise_scale, imu_noise_deg=args.imu_noise_deg,
+            drift_deg_per_min=args.drift_deg_per_min, slam_noise_cm=args.slam_noise_cm,
+            calibration_s=args.calibration_s)
+        res = run_synth(mocap=args.mocap, motion_kind=args.motion, duration_s=args.duration,
+                        layout=args.layout, session=args.session, out=args.out, vrs=args.vrs,
+                        height_m=args.height, config=cfg)
+        print(json.dumps(res.to_dict()) if args.json else "\n".join(res.lines()))
+        return 0
     if args.command == "demo":
         return commands.demo(args)
+    if args.command == "prior":
+        return _prior_command(args)
+    if args.command == "process":
+        from roshi_engine.pose.process import run_process_command
+        return run_process_command(args.sessions, args.method, prior=args.prior,
+                                   device=args.device, seed=args.seed, params=args.param,
+                                   force=args.force, json_out=args.json)
+    if args.command == "retarget":
+        from roshi_engine.export.retarget.ik import RetargetConfig
+        from roshi_engine.export.retarget.pipeline import retarget_session
+        cfg = RetargetConfig() if args.iterations is None else RetargetConfig(
+            iterations=args.iterations)
+        outcome = retarget_session(args.session, robot=args.robot, out=args.out, fps=args.fps,
+                                   robot_model=args.robot_model, method=args.method, config=cfg)
+        if args.json:
+            print(json.dumps({**outcome.report,
+                              "files": {k: str(v) for k, v in outcome.files.items()}}))
+        else:
+            print("\n".join(outcome.lines()))
+        return 0
+    if args.command == "export":
+        from roshi_engine.export import export_session
+        from roshi_engine.export.formats import FORMAT_OPTIONS, check_format_options
+        opts = {k: getattr(args, k) for k in sorted({o for v in FORMAT_OPTIONS.values()
+                                                     for o in v})
+                if getattr(args, k) is not None}
+        check_format_options(args.format, opts)
+        path = export_session(args.session, args.format, args.out, fps=args.fps,
+                              method=args.method, **opts)
+        print(json.dumps({"path": str(path), "format": args.format}) if args.json
+              else f"exported {args.session} ({args.format}) -> {path}")
+        return 0
     raise AssertionError(args.command)
 
 

@@ -99,7 +99,7 @@ def fk_numpy(R_world_root: np.ndarray, t_world_root: np.ndarray, R_local: np.nda
 
 def cpf_pose(R_world_B: np.ndarray, joints: np.ndarray, T_head_cpf: np.ndarray) -> np.ndarray:
     """(..., 7) T_world_cpf from global rotations (..., 22, 3, 3) and joints (..., 22, 3) (numpy)."""
-    T_head_cpf = np.asarray(T_head_cpf, dtype=np.float64)
+    T_head_cpf = np.array(T_head_cpf, dtype=np.float64)
     R_head = np.asarray(R_world_B, dtype=np.float64)[..., HEAD, :, :]
     R_cpf = R_head @ quat_to_matrix(T_head_cpf[:4])
     p_cpf = np.asarray(joints, dtype=np.float64)[..., HEAD, :] + np.einsum("...ij,j->...i", R_head, T_head_cpf[4:])
@@ -109,7 +109,7 @@ def cpf_pose(R_world_B: np.ndarray, joints: np.ndarray, T_head_cpf: np.ndarray) 
 def cpf_pose_torch(R_world_B: torch.Tensor, joints: torch.Tensor, T_head_cpf: Any
                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """(R_world_cpf (..., 3, 3), p_world_cpf (..., 3)) in torch."""
-    T = torch.as_tensor(np.asarray(T_head_cpf, dtype=np.float64), dtype=R_world_B.dtype, device=R_world_B.device)
+    T = torch.as_tensor(np.array(T_head_cpf, dtype=np.float64), dtype=R_world_B.dtype, device=R_world_B.device)
     R_head = R_world_B[..., HEAD, :, :]
     R_cpf = R_head @ torch_so3.quat_to_matrix(T[:4])
     p_cpf = joints[..., HEAD, :] + (R_head @ T[4:].unsqueeze(-1)).squeeze(-1)
@@ -127,7 +127,7 @@ def _root_cpf_torch(R_local: torch.Tensor, offsets_m: Any, T_head_cpf: Any
     for j in _HEAD_CHAIN:
         p = p + (R @ off[j].unsqueeze(-1)).squeeze(-1)
         R = R @ R_local[..., j - 1, :, :]
-    T = torch.as_tensor(np.asarray(T_head_cpf, dtype=np.float64), dtype=R_local.dtype, device=R_local.device)
+    T = torch.as_tensor(np.array(T_head_cpf, dtype=np.float64), dtype=R_local.dtype, device=R_local.device)
     p = p + (R @ T[4:].unsqueeze(-1)).squeeze(-1)
     R = R @ torch_so3.quat_to_matrix(T[:4])
     return R, p
