@@ -140,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rotate/translate the trajectory's world into roshi's Z-up world")
     ip.add_argument("--rate", type=float, default=30.0, help="head trajectory rate (Hz)")
     ip.add_argument("--max-gap-ms", type=float, default=50.0)
+    _add_optitrack_parser(isub)
 
     p = sub.add_parser("calibrate", help="calibrate a session's trackers (stored as a new "
                                          "calibration version)")
@@ -217,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default=None, metavar="FILE",
                    help="hardware profile TOML (default: the built-in RoSHI reference suit)")
 
+    _add_eval_parser(sub)
     p = sub.add_parser("synth", help="synthetic session with ground truth (gt.npz) from mocap "
                                      "(BVH) or procedural motion")
     p.add_argument("mocap", nargs="?", default=None, metavar="MOCAP", help="a .bvh clip")
@@ -392,6 +394,84 @@ def _add_pose_parsers(sub) -> None:
     p.add_argument("--json", action="store_true")
 
 
+def _add_optitrack_parser(isub) -> None:
+    """`roshi import optitrack` (docs/evaluation.md)."""
+    ip = isub.add_parser("optitrack", help="an OptiTrack Motive skeleton CSV → the body model "
+                                           "fitted to it as the session's ground truth (gt.npz)")
+    ip.add_argument("csv", metavar="CSV", help="Motive CSV export of a skeleton (bones)")
+    ip.add_argument("--session", required=True, metavar="DIR",
+                    help="the take's session folder (gt.npz is written into it)")
+    ip.add_argument("--height", type=float, default=None, metavar="M",
+                    help="subject height (default: estimated from the mocap bones)")
+    ip.add_argument("--skeleton", default=None, help="skeleton asset name (several in the file)")
+    ip.add_argument("--units", choices=("auto", "m", "cm", "mm"), default="auto")
+    ip.add_argument("--up-axis", choices=("auto", "y", "z"), default="auto")
+    ip.add_argument("--timezone", default="local",
+                    help="time zone of the capture PC for 'Capture Start Time' (local, UTC, "
+                         "+HH:MM or an IANA name; default local)")
+    ip.add_argument("--start-utc", default=None, metavar="ISO",
+                    help="UTC time of the first frame (replaces Capture Start Time)")
+    ip.add_argument("--offset", type=float, default=0.0, metavar="S",
+                    help="seconds added to every frame time (a measured clock offset)")
+    ip.add_argument("--rate-hz", type=float, default=None,
+                    help="keep the frames nearest this rate (default: every frame)")
+    ip.add_argument("--calibration-end", default=None, metavar="T",
+                    help="frames before T (seconds from the first frame, or ISO-8601 UTC) are "
+                         "not scored")
+    ip.add_argument("--smplh", default=None, metavar="FILE",
+                    help="fit SMPL-H betas (model npz) instead of the default skeleton")
+    ip.add_argument("--force", action="store_true", help="replace an existing gt.npz")
+    ip.add_argument("--json", action="store_true")
+
+
+def _add_eval_parser(sub) -> None:
+    """`roshi eval` (docs/evaluation.md)."""
+    p = sub.add_parser("eval", help="score pose methods against ground truth (Table III)")
+    p.add_argument("datasets", nargs="+", metavar="DATASET",
+                   help="folder of sessions with gt.npz, one such session, or a split "
+                        "(bandai-namco:dev-mini, bandai-namco:dev, ...; needs --mocap-root)")
+    p.add_argument("--methods", default="imu-naive,imu-root,roshi-opt,egoallo,roshi",
+                   help="comma-separated (also 'oracle': the ground truth itself; 'all')")
+    p.add_argument("--out", default="eval", metavar="DIR",
+                   help="tables, CSV, JSON, plots (default ./eval)")
+    p.add_argument("--work", default=None, metavar="DIR",
+                   help="cache of synthesised sessions (default <out>/work)")
+    p.add_argument("--mocap-root", default=None, metavar="DIR",
+                   help="folder holding the Bandai Namco dataset-1/ and dataset-2/")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="noise multiplier of synthesised sessions (default 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-duration", type=float, default=None, metavar="S",
+                   help="synthesise at most this many seconds of each clip")
+    p.add_argument("--calibration-s", type=float, default=None, metavar="S",
+                   help="calibration segment of synthesised sessions (default synth's)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--prior", default=None, metavar="PATH", help="motion prior folder")
+    p.add_argument("--align", choices=("auto", "none", "yaw"), default="auto",
+                   help="move predictions onto the ground truth by yaw + translation (auto: "
+                        "for real takes in the mocap world)")
+    p.add_argument("--force", action="store_true", help="re-run methods already run")
+    p.add_argument("--no-plots", dest="plots", action="store_false")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def _eval_command(args: argparse.Namespace) -> int:
+    from roshi_engine.evaluation.harness import EvalConfig, parse_methods, report_json, \
+        run_evaluation
+    from roshi_engine.evaluation.report import report_lines
+    cfg = EvalConfig(methods=parse_methods(args.methods), out_dir=args.out, work_dir=args.work,
+                     mocap_root=args.mocap_root, noise_scale=args.noise_scale, seed=args.seed,
+                     max_duration_s=args.max_duration, calibration_s=args.calibration_s,
+                     device=args.device, prior_path=args.prior, align=args.align,
+                     force=args.force, plots=args.plots)
+    rep = run_evaluation(args.datasets, cfg,
+                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+    print("\n".join(report_lines(rep)))
+    if args.json:
+        print(report_json(rep))
+    return 0 if any(t.status == "ok" for t in rep.takes) else 1
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     from roshi_engine import commands
 
@@ -426,6 +506,18 @@ def _dispatch(args: argparse.Namespace) -> int:
             t0_utc_ns=None if args.t0 is None else utc_iso_to_ns(args.t0))
         print("\n".join(report.lines()))
         return 0
+    if args.command == "import" and args.import_kind == "optitrack":
+        from roshi_engine.evaluation.body_fit import import_optitrack
+        res = import_optitrack(args.csv, args.session, height_m=args.height,
+                               skeleton=args.skeleton, units=args.units, up_axis=args.up_axis,
+                               timezone=args.timezone, start_utc=args.start_utc,
+                               offset_s=args.offset, rate_hz=args.rate_hz,
+                               calibration_end=args.calibration_end, smplh_path=args.smplh,
+                               force=args.force)
+        print(json.dumps(res.to_dict()) if args.json else "\n".join(res.lines()))
+        return 0
+    if args.command == "eval":
+        return _eval_command(args)
     if args.command == "import":
         return commands.import_data(args)
     if args.command == "check-calibration":

@@ -14,12 +14,15 @@ from __future__ import annotations
 
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from roshi_engine.body.topology import HEAD, NUM_JOINTS, PARENTS
-from roshi_engine.geometry import torch_so3
 from roshi_engine.geometry.so3 import matrix_to_quat, quat_to_matrix
+
+if TYPE_CHECKING:  # torch is imported lazily: the numpy functions (and CLI start-up) do not need it
+    import torch
 
 __all__ = [
     "local_to_global",
@@ -36,7 +39,7 @@ _HEAD_CHAIN: tuple[int, ...] = (3, 6, 9, 12, 15)  # spine1, spine2, spine3, neck
 
 
 def _is_torch(x: Any) -> bool:
-    return isinstance(x, torch.Tensor)
+    return type(x).__module__.startswith("torch")
 
 
 def _mm(a: Any, b: Any) -> Any:
@@ -50,6 +53,9 @@ def _T(a: Any) -> Any:
 def local_to_global(R_world_root: Any, R_local: Any) -> Any:
     """(..., 3, 3) root + (..., 21, 3, 3) local -> (..., 22, 3, 3) global bone rotations R_world_B.
     Works on torch tensors or numpy arrays (same type out)."""
+    import torch
+
+    from roshi_engine.geometry import torch_so3  # noqa: F401
     out = [R_world_root]
     for j in range(1, NUM_JOINTS):
         out.append(_mm(out[PARENTS[j]], R_local[..., j - 1, :, :]))
@@ -70,6 +76,9 @@ def forward_kinematics(R_world_root: torch.Tensor, t_world_root: torch.Tensor, R
                        offsets_m: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """Joint positions (..., 22, 3) and global rotations (..., 22, 3, 3) from the root pose and the
     local rotations (torch; differentiable in every input)."""
+    import torch
+
+    from roshi_engine.geometry import torch_so3  # noqa: F401
     off = torch.as_tensor(np.array(offsets_m) if not _is_torch(offsets_m) else offsets_m,
                           dtype=R_local.dtype, device=R_local.device)
     R = [R_world_root]
@@ -109,6 +118,9 @@ def cpf_pose(R_world_B: np.ndarray, joints: np.ndarray, T_head_cpf: np.ndarray) 
 def cpf_pose_torch(R_world_B: torch.Tensor, joints: torch.Tensor, T_head_cpf: Any
                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """(R_world_cpf (..., 3, 3), p_world_cpf (..., 3)) in torch."""
+    import torch
+
+    from roshi_engine.geometry import torch_so3  # noqa: F401
     T = torch.as_tensor(np.array(T_head_cpf, dtype=np.float64), dtype=R_world_B.dtype, device=R_world_B.device)
     R_head = R_world_B[..., HEAD, :, :]
     R_cpf = R_head @ torch_so3.quat_to_matrix(T[:4])
@@ -119,6 +131,9 @@ def cpf_pose_torch(R_world_B: torch.Tensor, joints: torch.Tensor, T_head_cpf: An
 def _root_cpf_torch(R_local: torch.Tensor, offsets_m: Any, T_head_cpf: Any
                     ) -> tuple[torch.Tensor, torch.Tensor]:
     """CPF pose in the pelvis (root) frame from the spine/neck/head chain only."""
+    import torch
+
+    from roshi_engine.geometry import torch_so3  # noqa: F401
     off = torch.as_tensor(np.array(offsets_m) if not _is_torch(offsets_m) else offsets_m,
                           dtype=R_local.dtype, device=R_local.device)
     shape = R_local.shape[:-3]
@@ -146,6 +161,9 @@ def root_from_cpf_torch(R_world_cpf: torch.Tensor, p_world_cpf: torch.Tensor, R_
 def root_from_cpf(T_world_cpf: np.ndarray, R_local: np.ndarray, skeleton: Any) -> np.ndarray:
     """(..., 7) T_world_root from (..., 7) T_world_cpf and (..., 21, 3, 3) local rotations (numpy),
     for a `Skeleton` (its offsets and T_head_cpf)."""
+    import torch
+
+    from roshi_engine.geometry import torch_so3  # noqa: F401
     T = np.asarray(T_world_cpf, dtype=np.float64)
     R_w = torch.as_tensor(quat_to_matrix(T[..., :4]))
     p_w = torch.as_tensor(T[..., 4:])
