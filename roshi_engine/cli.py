@@ -431,7 +431,8 @@ def _add_eval_parser(sub) -> None:
                    help="folder of sessions with gt.npz, one such session, or a split "
                         "(bandai-namco:dev-mini, bandai-namco:dev, ...; needs --mocap-root)")
     p.add_argument("--methods", default="imu-naive,imu-root,roshi-opt,egoallo,roshi",
-                   help="comma-separated (also 'oracle': the ground truth itself; 'all')")
+                   help="comma-separated; 'all' = the five methods; pseudo-methods 'oracle' "
+                        "(the ground truth itself) and 'oracle-fk' (its rotations, FK joints)")
     p.add_argument("--out", default="eval", metavar="DIR",
                    help="tables, CSV, JSON, plots (default ./eval)")
     p.add_argument("--work", default=None, metavar="DIR",

@@ -31,6 +31,7 @@ __all__ = [
     "Skeleton",
     "default_skeleton",
     "skeleton_from_joints",
+    "skeleton_from_posed_joints",
     "rest_joints",
     "pelvis_height_m",
     "NUM_BETAS",
@@ -200,6 +201,49 @@ def skeleton_from_joints(joints_m: npt.ArrayLike, *, height_m: float | None = No
     dirs = _TEMPLATE_OFFSETS[1:] / tmpl[:, None]
     off = np.zeros((NUM_JOINTS, 3))
     off[1:] = dirs * med[:, None]
+    h = float(height_m) if height_m is not None else TEMPLATE_HEIGHT_M * body_scale
+    T = _TEMPLATE_T_HEAD_CPF.copy()
+    T[4:] *= h / TEMPLATE_HEIGHT_M
+    return Skeleton(offsets_m=off, T_head_cpf=T, height_m=h, source=source)
+
+
+def skeleton_from_posed_joints(joints_m: npt.ArrayLike, R_world_B: npt.ArrayLike, *,
+                               height_m: float | None = None, source: str = "estimator",
+                               symmetric: bool = True) -> Skeleton:
+    """A skeleton whose offsets reproduce posed joints through forward kinematics.
+
+    joints_m (N, 22, 3) positions and R_world_B (N, 22, 3, 3) global bone rotations (SMPL
+    convention) in one frame (world or camera), e.g. a body estimator's output or mocap mapped
+    to SMPL. Each offset is the per-component median over frames of
+    `R_world_B[parent]^T (p_j - p_parent)`: the bone as its parent's frame carries it, so
+    direction AND length come from the data (unlike `skeleton_from_joints`, which keeps the
+    template's directions). With exact inputs FK on this skeleton reproduces the joints.
+    symmetric: average left/right offsets (x mirrored), as for a body estimator's noisy output.
+    Frames with NaN are ignored per bone; bones never measured keep the template scaled to the
+    body. `height_m`: the subject's height, else estimated from the bone lengths.
+    """
+    J = np.asarray(joints_m, dtype=np.float64)
+    R = np.asarray(R_world_B, dtype=np.float64)
+    if J.ndim == 2:
+        J, R = J[None], R[None]
+    if J.shape[1:] != (NUM_JOINTS, 3) or R.shape != J.shape[:2] + (3, 3):
+        raise ValueError(f"joints_m must be (N, 22, 3) and R_world_B (N, 22, 3, 3), got "
+                         f"{np.shape(joints_m)} and {np.shape(R_world_B)}")
+    par = np.array(PARENTS[1:])
+    d = J[:, 1:] - J[:, par]  # (N, 21, 3)
+    local = np.einsum("nkji,nkj->nki", R[:, par], d)  # R_parent^T d
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(np.where(np.isfinite(local), local, np.nan), axis=0)  # (21, 3)
+    tmpl = np.linalg.norm(_TEMPLATE_OFFSETS[1:], axis=-1)
+    ok = np.all(np.isfinite(med), axis=-1) & (np.linalg.norm(np.nan_to_num(med), axis=-1) > 1e-4)
+    if not ok.any():
+        raise ValueError("no bone could be measured from the given joints")
+    lengths = np.linalg.norm(np.nan_to_num(med), axis=-1)
+    body_scale = float(np.median(lengths[ok] / tmpl[ok]))
+    off = np.zeros((NUM_JOINTS, 3))
+    off[1:] = np.where(ok[:, None], np.nan_to_num(med), _TEMPLATE_OFFSETS[1:] * body_scale)
+    if symmetric:
+        off = _symmetrise(off)
     h = float(height_m) if height_m is not None else TEMPLATE_HEIGHT_M * body_scale
     T = _TEMPLATE_T_HEAD_CPF.copy()
     T[4:] *= h / TEMPLATE_HEIGHT_M

@@ -10,7 +10,8 @@ Sources:
   floor is `skeleton_map.floor_height` (the level of the lowest foot-joint centres) minus
   `TOE_HEIGHT_M`, the toe joint's height above the sole (Bandai Namco's clips put their toe joints
   4.2 cm above their floor). Joints the rig lacks (`SmplMotion.synthesized_joints`) are not scored.
-  The skeleton is `body.skeleton.skeleton_from_joints` of the clip.
+  The skeleton is `body.skeleton.skeleton_from_posed_joints` of the clip (offsets measured in
+  the parent bone frames, so FK with the true rotations reproduces the mocap joints).
 - `motion_from_procedural(kind, duration_s)`: `link.motion.ProceduralMotion` bone rotations mapped
   to the 22 SMPL joints (`procedural_bone_rotations`; spine1/2 and the neck slerped between
   pelvis, chest and head, the toe joints share the foot's rotation), positions by forward
@@ -36,7 +37,8 @@ import numpy.typing as npt
 
 from roshi_engine.body import topology as smpl
 from roshi_engine.body.skeleton import (ANKLE_HEIGHT_FRACTION, Skeleton, default_skeleton,
-                                        rest_joints, skeleton_from_joints)
+                                        rest_joints, skeleton_from_joints,
+                                        skeleton_from_posed_joints)
 from roshi_engine.errors import InputFileError
 from roshi_engine.geometry.so3 import matrix_to_quat, quat_slerp, quat_to_matrix
 
@@ -118,11 +120,15 @@ def motion_from_bvh(path: str | Path, *, max_duration_s: float | None = None) ->
         raise InputFileError(f"has {n} frame(s); a synthetic take needs at least 2", path=p,
                              field="MOTION")
     joints = np.asarray(m.joints_world[:n], np.float64)
+    R_world_B = quat_to_matrix(np.asarray(m.R_world_B[:n], np.float64))
     scored = np.array([name not in m.synthesized_joints for name in smpl.JOINT_NAMES])
+    # offsets in the parent bone frames (not template directions): FK with the true rotations
+    # reproduces the mocap joints, so a perfect rotation estimate scores ~0 (not the rig mismatch)
     return GroundTruthMotion(
-        fps=float(m.fps), R_world_B=quat_to_matrix(np.asarray(m.R_world_B[:n], np.float64)),
+        fps=float(m.fps), R_world_B=R_world_B,
         joints_world=joints, floor_z=float(floor_height(m)) - TOE_HEIGHT_M,
-        skeleton=skeleton_from_joints(joints, source="fitted"), scored_joints=scored,
+        skeleton=skeleton_from_posed_joints(joints, R_world_B, source="fitted", symmetric=False),
+        scored_joints=scored,
         source=f"bvh:{p}")
 
 

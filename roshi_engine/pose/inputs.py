@@ -29,7 +29,10 @@ the SLAM world, the head (CPF) trajectory and the floor, on the head trajectory'
    one bone are valid.
 6. Floor: `floor.json` (`height_m`) beside the head trajectory (imports/aria, ...), else the
    head-height fallback (`aria.floor.floor_from_head`, with the manifest's subject height).
-7. Skeleton: the one given, else `body.skeleton.default_skeleton(subject height or 1.75 m)`.
+7. Skeleton: the one given; else, when the calibration take has a body estimate with 3D joints
+   (`imports/roshi_reference/body_estimator.npz`: R_C_B and joints_C), the default skeleton refined
+   from it (`estimator_skeleton`: bone offsets measured in the parent bone frames, median over
+   the frames, left/right averaged); else `body.skeleton.default_skeleton(subject height or 1.75 m)`.
 
 Bad or missing inputs raise `InputFileError` with one line naming the session and what is
 missing (no calibration: run roshi calibrate; no head trajectory: import Aria/MPS data).
@@ -310,6 +313,32 @@ def _floor(session: Path, head_path: Path, head_z: np.ndarray,
     return est.height_m, {"source": "head_height", "method": est.method}
 
 
+def estimator_skeleton(session_dir: str | Path, height_m: float | None = None,
+                       min_frames: int = 10) -> Skeleton | None:
+    """The skeleton refined from the session's body-estimator output, or None without one.
+
+    Reads `imports/roshi_reference/body_estimator.npz` (R_C_B (N,22,3,3) global bone rotations
+    and joints_C (N,22,3) camera-frame joints, `ingest.roshi_import` layout) and returns
+    `skeleton_from_posed_joints` over the frames where both are finite (at least `min_frames`)."""
+    from roshi_engine.body.skeleton import skeleton_from_posed_joints
+    path = Path(session_dir) / "imports" / "roshi_reference" / "body_estimator.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "R_C_B" not in z.files or "joints_C" not in z.files:
+                return None
+            R, J = np.asarray(z["R_C_B"], np.float64), np.asarray(z["joints_C"], np.float64)
+    except (OSError, ValueError):
+        return None
+    if R.ndim != 4 or R.shape[1:] != (22, 3, 3) or J.shape != R.shape[:2] + (3,):
+        return None
+    ok = np.all(np.isfinite(R), axis=(1, 2, 3)) & np.all(np.isfinite(J), axis=(1, 2))
+    if int(ok.sum()) < min_frames:
+        return None
+    return skeleton_from_posed_joints(J[ok], R[ok], height_m=height_m, source="estimator")
+
+
 def load_pose_inputs(session_dir: str | Path, *, rate_hz: float = 30.0,
                      skeleton: Skeleton | None = None,
                      max_gap_s: float = MAX_GAP_S) -> PoseInputs:
@@ -432,7 +461,9 @@ def load_pose_inputs(session_dir: str | Path, *, rate_hz: float = 30.0,
     subject_h = (sess.manifest.get("subject") or {}).get("height_m")
     subject_h = float(subject_h) if isinstance(subject_h, (int, float)) else None
     floor_z, floor_info = _floor(session, head_path, T_world_cpf[head_valid, 6], subject_h)
-    sk = skeleton if skeleton is not None else default_skeleton(subject_h or 1.75)
+    sk = skeleton if skeleton is not None else estimator_skeleton(session, subject_h)
+    if sk is None:
+        sk = default_skeleton(subject_h or 1.75)
     info = {
         "imu_offset_ns": off,
         "heading": heading,

@@ -132,3 +132,21 @@ def test_torch_so3_helpers() -> None:
     np.testing.assert_allclose(ang.numpy(), 0.3, atol=1e-9)
     assert matrix_to_quat(np.eye(3))[0] == 1.0
     assert PARENTS[0] == -1 and NUM_JOINTS == 22
+
+
+def test_skeleton_from_posed_joints_reproduces_the_joints() -> None:
+    from roshi_engine.body.skeleton import skeleton_from_posed_joints
+    rng = np.random.default_rng(4)
+    off = default_skeleton(1.8).offsets_m + rng.normal(scale=0.02, size=(22, 3))  # a non-template body
+    off[0] = 0
+    truth = Skeleton(offsets_m=off, height_m=1.8)
+    Rl = quat_to_matrix(random_quat(rng, (20, 21)))
+    Rr = quat_to_matrix(random_quat(rng, 20))
+    J, R = fk.fk_numpy(Rr, rng.normal(size=(20, 3)), Rl, truth.offsets_m)
+    est = skeleton_from_posed_joints(J, R, symmetric=False)
+    np.testing.assert_allclose(est.offsets_m, truth.offsets_m, atol=1e-9)
+    J2, _ = fk.fk_numpy(Rr, J[:, 0], Rl, est.offsets_m)
+    np.testing.assert_allclose(J2, J, atol=1e-9)
+    # template directions with measured lengths cannot do that on this body
+    J3, _ = fk.fk_numpy(Rr, J[:, 0], Rl, skeleton_from_joints(J).offsets_m)
+    assert np.abs(J3 - J).max() > 0.01
