@@ -248,11 +248,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="body height for procedural motion (default 1.75)")
     p.add_argument("--json", action="store_true", help="one JSON object")
 
-    p = sub.add_parser("demo", help="virtual suit → 20 s recorded session → summary")
+    p = sub.add_parser("demo", help="virtual suit → 20 s recorded session; then a synthetic take → "
+                       "calibrate → process → export, scored against its ground truth")
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--protocol", choices=("ascii", "binary"), default="binary")
     p.add_argument("--motion", choices=("walk", "squat", "wave", "mixed"), default="mixed")
     p.add_argument("--out", default="sessions", help="folder for the demo session")
+    p.add_argument("--no-pipeline", action="store_true",
+                   help="only the recording (skip synth → calibrate → process → export)")
     _add_prior_parser(sub)
     _add_pose_parsers(sub)
     _add_retarget_parser(sub)

@@ -220,11 +220,55 @@ def demo(args: argparse.Namespace) -> int:
             sim.wait(5)
         except subprocess.TimeoutExpired:
             sim.kill()
-    print(f"\nsession folder: {session}\n"
-          f"next: roshi info {session} --json\n"
-          f"      roshi studio --sessions-root {out}   (the desktop studio; the session is "
-          f"listed under Sessions)")
+    print(f"\nsession folder: {session}")
+    synth = None
+    if not getattr(args, "no_pipeline", False):
+        synth = demo_pipeline(out / f"{session.name}-pipeline", motion=args.motion)
+    print(f"\nnext: roshi info {session} --json\n"
+          f"      roshi studio --sessions-root {out}   (the desktop studio: the sessions are "
+          f"listed under Sessions; playback, processing and export are there too)")
+    if synth is not None:
+        print(f"      roshi view {synth}   (the processed take in the rerun viewer)")
+    print(f"\nopen the studio on the demo session: roshi studio --session {synth or session}")
     return 0
+
+
+def _demo_method() -> str:
+    """`roshi` when the shipped motion prior is installed, else the prior-free `roshi-opt`."""
+    from roshi_engine.pose.prior.checkpoint import SHIPPED_PRIOR_DIR
+    return "roshi" if (SHIPPED_PRIOR_DIR / "prior.safetensors").is_file() else "roshi-opt"
+
+
+def demo_pipeline(session: Path, *, motion: str = "mixed", duration_s: float = 30.0) -> Path:
+    """The processing half of `make demo`, with no external data: a synthetic take of the
+    simulator's procedural motion (suit, glasses, calibration video) → calibrate → process →
+    export npz → score against the ground truth. Returns the session folder."""
+    from roshi_engine.cli import main as cli
+    method = _demo_method()
+    steps = [
+        ("synthesising a take (procedural motion, suit + glasses + calibration segment)",
+         ["synth", "--motion", motion, "--duration", f"{duration_s:g}", "--session", str(session)]),
+        ("calibrating", ["calibrate", str(session)]),
+        (f"processing with --method {method}", ["process", str(session), "--method", method]),
+        ("exporting", ["export", str(session), "--format", "npz", "--out",
+                       str(session / "exports" / f"{method}.npz")]),
+    ]
+    for title, argv in steps:
+        print(f"\n== {title}: roshi {' '.join(argv)}", flush=True)
+        rc = cli(argv)
+        if rc != 0:
+            raise RoshiError(f"demo step 'roshi {argv[0]}' failed (exit {rc})")
+    from roshi_engine.evaluation.harness import score_prediction
+    from roshi_engine.evaluation.synth import read_gt
+    from roshi_engine.export.npz import read_export_npz
+    report, _ = score_prediction(read_gt(session / "gt.npz"),
+                                 read_export_npz(session / "exports" / f"{method}.npz"))
+    print(f"\n{method} against the synthetic ground truth: MPJPE {report.mpjpe_cm:.1f} cm, "
+          f"JAE {report.jae_deg:.1f} deg (foot skating {report.foot_skating_cm_per_s:.1f} cm/s)"
+          if hasattr(report, "foot_skating_cm_per_s") else
+          f"\n{method} against the synthetic ground truth: MPJPE {report.mpjpe_cm:.1f} cm, "
+          f"JAE {report.jae_deg:.1f} deg")
+    return session
 
 
 def import_data(args: argparse.Namespace) -> int:

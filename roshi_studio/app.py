@@ -32,6 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "else ~/roshi-sessions)")
     p.add_argument("--no-start-engine", action="store_true",
                    help="only attach to a running engine; do not start one")
+    p.add_argument("--session", default=None, metavar="DIR",
+                   help="open on this session: selected under Sessions, and shown in Playback "
+                        "when it has processed motion (its folder's parent becomes the "
+                        "sessions root unless --sessions-root is given)")
 
 
 def make_application(argv: Sequence[str] | None = None):
@@ -68,7 +72,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     runtime = args.runtime_dir or os.environ.get("ROSHI_RUNTIME_DIR") or None
     bridge = EngineBridge(runtime, start_engine=not args.no_start_engine)
-    window = MainWindow(bridge, sessions_root=args.sessions_root)
+    session = os.path.abspath(args.session) if args.session else None
+    root = args.sessions_root or (os.path.dirname(session) if session else None)
+    window = MainWindow(bridge, sessions_root=root, open_session=session)
     window.show()
     # Ctrl-C / SIGTERM close the window like its close button (settings saved, engine left
     # running); the timer lets Python run its signal handlers while Qt's loop waits.

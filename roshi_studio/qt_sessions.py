@@ -1,23 +1,31 @@
 """The session browser: the sessions under the sessions root (the engine's `list_sessions`),
 and the details of the selected one (the engine's `session_info`, the same as `roshi info`).
 
-Columns: session, created, duration, trackers, state (closed / recording / crashed …, and
-"recovered" when a crashed take was repaired on reading). Calibration and processing do not
-exist yet in the engine, so they are not shown.
+Columns: session, created, duration, trackers, subject, calibration (the newest version and
+its status), processed (the pose methods with a saved result, `pose/<method>/pose.npz`, and the
+state of a process job working on the session), state (closed / recording / crashed …, and
+"recovered" when a crashed take was repaired on reading).
+
+Several rows can be selected (a day's takes): "Process" queues one engine `process` job per
+selected session with the chosen method. The other actions work on the current row: the
+calibration wizard, the edit dialog (trim, split, markers), the export dialog and playback;
+the browser only asks for them (signals), the main window opens them.
 """
 
 from __future__ import annotations
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
-    QAbstractItemView, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QPushButton, QSplitter,
-    QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget,
+    QAbstractItemView, QCheckBox, QComboBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QPushButton,
+    QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget,
 )
 
+from roshi_engine.pose.methods import METHOD_NAMES
 from roshi_engine.service.messages import ListSessions, SessionInfo
 from roshi_studio.display import fmt_duration, fmt_opt
 
-SESSION_COLUMNS = ("session", "created (UTC)", "duration", "trackers", "subject", "state")
+SESSION_COLUMNS = ("session", "created (UTC)", "duration", "trackers", "subject",
+                   "calibration", "processed", "state")
 """Columns of the session list."""
 TRACKER_COLUMNS = ("segment", "id", "samples", "duration", "rate Hz", "loss %", "gaps",
                    "battery %")
@@ -35,6 +43,24 @@ def session_state_text(entry: dict) -> str:
     if state == "recording" and not entry.get("live"):
         return "recording (interrupted: recovered when opened)"
     return state
+
+
+def calibration_text(entry: dict) -> str:
+    """The calibration column: "v2 vision ✓ pass" for the newest version, "–" if none."""
+    cals = entry.get("calibrations") or []
+    if not cals:
+        return "\u2013"
+    c = cals[-1]
+    st = str(c.get("status") or "?")
+    sym = {"pass": "\u2713", "warn": "!", "fail": "\u2715"}.get(st, "?")
+    more = f" (+{len(cals) - 1})" if len(cals) > 1 else ""
+    return f"v{c.get('version')} {c.get('method')} {sym} {st}{more}"
+
+
+def processed_text(entry: dict, job_note: str = "") -> str:
+    """The processed column: the methods done ("imu-naive, roshi"), and a job's state."""
+    done = ", ".join(entry.get("pose_methods") or []) or "\u2013"
+    return f"{done}  [{job_note}]" if job_note else done
 
 
 def _item(text: str, sort_key=None, align_right: bool = False) -> QTableWidgetItem:
@@ -57,12 +83,20 @@ class SessionBrowser(QWidget):
     """The sessions listed (entries of `list_sessions`), after each refresh."""
     info_shown = Signal(dict)
     """The `session_info` of the selected session, once shown."""
+    process_requested = Signal(list, str, bool)
+    """(session paths, method, force): queue process jobs."""
+    calibrate_requested = Signal(str)
+    edit_requested = Signal(str)
+    export_requested = Signal(str)
+    play_requested = Signal(str)
 
     def __init__(self, bridge, root: str = "", parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.bridge = bridge
         self.entries: list[dict] = []
         self.info: dict | None = None
+        self.job_notes: dict[str, str] = {}
+        """session path → a job's state shown in the processed column ("imu-naive ▶ 40 %")."""
         self.root = QLineEdit(root)
         self.root.setPlaceholderText("folder holding session folders")
         self.root.returnPressed.connect(self.refresh)
@@ -78,12 +112,48 @@ class SessionBrowser(QWidget):
         self.table.setObjectName("sessions_table")
         self.table.setHorizontalHeaderLabels(SESSION_COLUMNS)
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.ExtendedSelection)
         self.table.verticalHeader().setVisible(False)
         hh = self.table.horizontalHeader()
         hh.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         hh.setSectionResizeMode(0, QHeaderView.ResizeMode.Stretch)
         self.table.itemSelectionChanged.connect(self._selected)
+        self.table.doubleClicked.connect(lambda _i: self._request(self.play_requested))
+
+        self.method = QComboBox()
+        self.method.setObjectName("process_method")
+        self.method.addItems(list(METHOD_NAMES))
+        self.method.setToolTip("pose method: imu-naive (fastest) … roshi (the full method)")
+        self.force = QCheckBox("again")
+        self.force.setObjectName("process_force")
+        self.force.setToolTip("process even when the session is up to date (same inputs, same "
+                              "parameters); otherwise such takes are skipped")
+        self.process_button = QPushButton("Process selected")
+        self.process_button.setObjectName("process_selected")
+        self.process_button.setToolTip("queue one process job per selected session (select "
+                                       "several rows with Ctrl/Shift)  [Ctrl+P]")
+        self.process_button.clicked.connect(self.request_process)
+        self.calibrate_button = QPushButton("Calibrate\u2026")
+        self.calibrate_button.clicked.connect(lambda: self._request(self.calibrate_requested))
+        self.edit_button = QPushButton("Trim / split / markers\u2026")
+        self.edit_button.clicked.connect(lambda: self._request(self.edit_requested))
+        self.export_button = QPushButton("Export\u2026")
+        self.export_button.setToolTip("export or retarget the processed motion  [Ctrl+E]")
+        self.export_button.clicked.connect(lambda: self._request(self.export_requested))
+        self.play_button = QPushButton("Play")
+        self.play_button.setToolTip("open the session in the playback tab (double-click)")
+        self.play_button.clicked.connect(lambda: self._request(self.play_requested))
+        actions = QHBoxLayout()
+        actions.addWidget(QLabel("Method"))
+        actions.addWidget(self.method)
+        actions.addWidget(self.force)
+        actions.addWidget(self.process_button)
+        actions.addSpacing(12)
+        for b in (self.calibrate_button, self.edit_button, self.export_button,
+                  self.play_button):
+            actions.addWidget(b)
+        actions.addStretch(1)
+        self._update_actions()
 
         self.details = QLabel("select a session to see its trackers")
         self.details.setWordWrap(True)
@@ -114,6 +184,7 @@ class SessionBrowser(QWidget):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(6, 6, 6, 6)
         lay.addLayout(top)
+        lay.addLayout(actions)
         lay.addWidget(split, 1)
 
     def set_root(self, root: str) -> None:
@@ -157,7 +228,9 @@ class SessionBrowser(QWidget):
                      _item("in progress" if dur is None and e.get("recording")
                            else fmt_duration(dur), align_right=True),
                      _item(fmt_opt(e.get("n_trackers"), "d"), align_right=True),
-                     _item(who or "\u2013"), _item(session_state_text(e)))
+                     _item(who or "\u2013"), _item(calibration_text(e)),
+                     _item(processed_text(e, self.job_notes.get(str(e.get("path")), ""))),
+                     _item(session_state_text(e)))
             cells[0].setToolTip(str(e.get("path", "")))
             cells[0].setData(Qt.ItemDataRole.UserRole, e.get("path"))
             for c, it in enumerate(cells):
@@ -169,11 +242,63 @@ class SessionBrowser(QWidget):
         self.listed.emit(entries)
 
     def selected_path(self) -> str | None:
-        rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
-        if not rows:
+        """The current row's session (the one whose details are shown)."""
+        paths = self.selected_paths()
+        if not paths:
             return None
-        it = self.table.item(rows[0].row(), 0)
-        return None if it is None else it.data(Qt.ItemDataRole.UserRole)
+        cur = self.table.currentRow()
+        it = self.table.item(cur, 0) if cur >= 0 else None
+        p = None if it is None else it.data(Qt.ItemDataRole.UserRole)
+        return p if p in paths else paths[0]
+
+    def selected_paths(self) -> list[str]:
+        """Every selected session, in table order."""
+        model = self.table.selectionModel()
+        rows = sorted(i.row() for i in model.selectedRows()) if model else []
+        out = []
+        for r in rows:
+            it = self.table.item(r, 0)
+            if it is not None and it.data(Qt.ItemDataRole.UserRole):
+                out.append(str(it.data(Qt.ItemDataRole.UserRole)))
+        return out
+
+    def entry(self, path: str) -> dict:
+        """The `list_sessions` entry of `path` ({} if not listed)."""
+        return next((e for e in self.entries if e.get("path") == path), {})
+
+    def _request(self, signal) -> None:
+        path = self.selected_path()
+        if not path:
+            self.message.emit("select a session first")
+            return
+        signal.emit(path)
+
+    def request_process(self) -> None:
+        """Ask for process jobs for every selected session with the chosen method."""
+        paths = [p for p in self.selected_paths() if not self.entry(p).get("recording")]
+        if not paths:
+            self.message.emit("select the sessions to process (not the take being recorded)")
+            return
+        self.process_requested.emit(paths, self.method.currentText(), self.force.isChecked())
+
+    def set_job_note(self, path: str, note: str) -> None:
+        """Show a job's state for `path` in the processed column ("" clears it)."""
+        if note:
+            self.job_notes[path] = note
+        else:
+            self.job_notes.pop(path, None)
+        for r in range(self.table.rowCount()):
+            it = self.table.item(r, 0)
+            if it is not None and it.data(Qt.ItemDataRole.UserRole) == path:
+                self.table.item(r, 6).setText(processed_text(self.entry(path), note))
+
+    def _update_actions(self) -> None:
+        n = len(self.selected_paths())
+        self.process_button.setEnabled(n > 0)
+        self.process_button.setText(f"Process {n} selected" if n > 1 else "Process selected")
+        for b in (self.calibrate_button, self.edit_button, self.export_button,
+                  self.play_button):
+            b.setEnabled(n > 0)
 
     def select_path(self, path: str) -> bool:
         """Select the row of `path` (shows its details); False if not listed."""
@@ -186,8 +311,10 @@ class SessionBrowser(QWidget):
 
     # -- details ------------------------------------------------------------------------------
     def _selected(self) -> None:
+        self._update_actions()
         path = self.selected_path()
-        if not path:
+        if not path or (self.info is not None and self.info.get("path") == path
+                        and len(self.selected_paths()) > 1):
             return
         entry = next((e for e in self.entries if e.get("path") == path), {})
         if entry.get("recording"):

@@ -7,6 +7,12 @@ of the last sample, calibration state, the warnings in words, and a small orient
 through the bridge; they are disabled where the link cannot carry them (ASCII reference dongle).
 
 Input: `TrackerStatus` objects (roshi_engine.link.registry) from `tracker_status` events.
+
+Calibration on the cards: a line under the warnings shows the latest calibration result of the
+tracker (`show_calibration`, from a `calibrate` job's outcome) or the drift/slip monitor's
+verdict and suggestion (`show_monitor`, from a `check_calibration` job's report, the same as
+`<session>/calibration/monitor.json`). The panel's tool row asks for the calibration wizard,
+"Recalibrate now" (during a take) and a drift check; the main window runs them as engine jobs.
 """
 
 from __future__ import annotations
@@ -25,6 +31,14 @@ from roshi_studio.display import (
 
 CARD_COLUMNS = 3
 """Cards per row at most (fewer when the panel is too narrow for three)."""
+_ADVICE_STYLES: dict[str, tuple[str, str]] = {
+    "pass": ("\u2713", OKABE_ITO["bluish_green"]), "ok": ("\u2713", OKABE_ITO["bluish_green"]),
+    "warn": ("!", OKABE_ITO["orange"]), "watch": ("!", OKABE_ITO["orange"]),
+    "fail": ("\u2715", OKABE_ITO["vermillion"]),
+    "recalibrate": ("\u27f3", OKABE_ITO["vermillion"]),
+    "busy": ("\u2026", "#D8D8D8"),
+}
+"""Calibration line status → (symbol, background)."""
 
 
 def paint_axes(p: QPainter, centre: QPointF, radius: float,
@@ -174,6 +188,12 @@ class TrackerCard(QFrame):
         self.warnings.setWordWrap(True)
         self.warnings.setStyleSheet("color: #7A3D00;")
         self.warnings.setFixedHeight(self.warnings.fontMetrics().height() + 2)
+        self.advice = QLabel()
+        self.advice.setObjectName("calibration_advice")
+        self.advice.setFixedHeight(self.advice.fontMetrics().height() + 4)
+        self.advice.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.advice_status: str | None = None
+        """"pass"/"warn"/"fail" (calibration) or "ok"/"watch"/"recalibrate" (monitor)."""
 
         self.identify_button = QPushButton("Identify")
         self.identify_button.setObjectName("identify")
@@ -197,6 +217,7 @@ class TrackerCard(QFrame):
         lay.addLayout(head)
         lay.addLayout(body)
         lay.addWidget(self.warnings)
+        lay.addWidget(self.advice)
         lay.addLayout(buttons)
         self._set_title(segment)
         self._show_state("NEVER")
@@ -268,6 +289,30 @@ class TrackerCard(QFrame):
             tip += f", firmware {s.firmware}"
         self.setToolTip(tip)
 
+    def set_advice(self, status: str | None, text: str, tooltip: str = "") -> None:
+        """The calibration line: `status` picks symbol and colour (None clears it)."""
+        self.advice_status = status
+        if status is None:
+            self.advice.setText("")
+            self.advice.setStyleSheet("")
+            self.advice.setToolTip("")
+            return
+        symbol, colour = _ADVICE_STYLES.get(status, ("?", "#C8C8C8"))
+        full = f"{symbol} {text}"
+        self.advice.setText(self.advice.fontMetrics().elidedText(
+            full, Qt.TextElideMode.ElideRight, max(60, self.width() - 16)))
+        self.advice.setToolTip(tooltip or full)
+        self.advice.setStyleSheet(f"background: {colour}; color: #000000; border-radius: 3px;"
+                                  " padding: 0 4px;")
+        self._advice_full = full
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().resizeEvent(event)
+        full = getattr(self, "_advice_full", "")
+        if full and self.advice_status is not None:
+            self.advice.setText(self.advice.fontMetrics().elidedText(
+                full, Qt.TextElideMode.ElideRight, max(60, self.width() - 16)))
+
     def set_commands_enabled(self, enabled: bool, why: str = "") -> None:
         """Enable identify/reset, or disable them saying `why` in their tooltips."""
         for b, tip in ((self.identify_button, "blink this tracker's LED for 2 s"),
@@ -284,16 +329,42 @@ class TrackerPanel(QWidget):
 
     identify_requested = Signal(int)
     reset_requested = Signal(int)
+    calibrate_requested = Signal()
+    """The operator asked for the calibration wizard."""
+    recalibrate_requested = Signal()
+    """"Recalibrate now" (during a take)."""
+    check_requested = Signal()
+    """"Check drift": run the drift/slip monitor over the take."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.cards: dict[int, TrackerCard] = {}
+        self.calibrate_button = QPushButton("Calibrate\u2026")
+        self.calibrate_button.setObjectName("calibrate_wizard")
+        self.calibrate_button.setToolTip("the calibration wizard for the take being recorded "
+                                         "(or the last one)  [Ctrl+K]")
+        self.calibrate_button.clicked.connect(self.calibrate_requested)
+        self.recalibrate_button = QPushButton("Recalibrate now")
+        self.recalibrate_button.setObjectName("recalibrate_now")
+        self.recalibrate_button.setToolTip("during a take: hold an N-pose still; a pose "
+                                           "calibration from this moment is solved  [Ctrl+R]")
+        self.recalibrate_button.clicked.connect(self.recalibrate_requested)
+        self.recalibrate_button.setEnabled(False)
+        self.check_button = QPushButton("Check drift")
+        self.check_button.setObjectName("check_drift")
+        self.check_button.setToolTip("run the drift/slip monitor over the take; its suggestion "
+                                     "shows on each card")
+        self.check_button.clicked.connect(self.check_requested)
+        self.check_button.setEnabled(False)
+        self.calibrate_button.setEnabled(False)
         self.summary = QLabel("no tracker data yet: connect a dongle or start the virtual suit")
         self.summary.setObjectName("tracker_summary")
         f = self.summary.font()
         f.setPointSizeF(f.pointSizeF() * 1.15)
         f.setBold(True)
         self.summary.setFont(f)
+        self.summary.setMinimumWidth(160)
+        self.summary.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self._grid_host = QWidget()
         self._grid = QGridLayout(self._grid_host)
         self._grid.setContentsMargins(0, 0, 0, 0)
@@ -306,9 +377,20 @@ class TrackerPanel(QWidget):
         scroll.setWidget(self._grid_host)
         self._scroll = scroll
         self._columns = CARD_COLUMNS
+        head = QHBoxLayout()
+        head.setContentsMargins(0, 0, 0, 0)
+        head.addWidget(self.summary, 1)
+        for b in (self.calibrate_button, self.recalibrate_button, self.check_button):
+            head.addWidget(b)
+        self.notice = QLabel()
+        self.notice.setObjectName("calibration_notice")
+        self.notice.setWordWrap(True)
+        self.notice.setVisible(False)
+        self.notice_status: str | None = None
         lay = QVBoxLayout(self)
         lay.setContentsMargins(6, 6, 6, 6)
-        lay.addWidget(self.summary)
+        lay.addLayout(head)
+        lay.addWidget(self.notice)
         lay.addWidget(scroll, 1)
         self._commands = (False, "not connected")
 
@@ -372,6 +454,75 @@ class TrackerPanel(QWidget):
         self._commands = (enabled, why)
         for c in self.cards.values():
             c.set_commands_enabled(enabled, why)
+
+    def set_calibration_actions(self, *, take: bool, recording: bool) -> None:
+        """Enable the tool row: wizard and drift check need a take (recording or the last
+        one), Recalibrate now needs a take being recorded."""
+        self.calibrate_button.setEnabled(take)
+        self.check_button.setEnabled(take)
+        self.recalibrate_button.setEnabled(recording)
+
+    def card_for_segment(self, segment: str) -> TrackerCard | None:
+        for c in self.cards.values():
+            if c.status is not None and c.status.segment == segment:
+                return c
+        return None
+
+    def _card_for(self, tracker_id: int | None, segment: str) -> TrackerCard | None:
+        return self.card_for_segment(segment) or (self.cards.get(tracker_id)
+                                                  if tracker_id is not None else None)
+
+    def show_calibration(self, outcome: dict) -> None:
+        """Show a `calibrate` job's outcome (`CalibrationOutcome.to_dict()`) on the cards."""
+        v, method = outcome.get("version"), outcome.get("method")
+        for t in outcome.get("trackers") or []:
+            card = self._card_for(t.get("tracker_id"), str(t.get("segment", "")))
+            if card is None:
+                continue
+            st = str(t.get("status", "?"))
+            reasons = "; ".join(t.get("reasons") or [])
+            text = f"calibration v{v} ({method}): {st}" + (f": {reasons}" if reasons else "")
+            card.set_advice(st, text)
+
+    def show_monitor(self, report: dict) -> None:
+        """Show a drift/slip monitor report (`check_calibration` job's `report`, the content
+        of calibration/monitor.json) on the cards: status and the monitor's suggestion."""
+        for seg, v in (report.get("trackers") or {}).items():
+            card = self._card_for(v.get("tracker_id"), str(seg))
+            if card is None:
+                continue
+            st = str(v.get("status", "?"))
+            if st == "ok":
+                card.set_advice("ok", "drift monitor: ok")
+                continue
+            since = v.get("since_s")
+            when = f" from {since:.0f} s" if isinstance(since, (int, float)) else ""
+            hint = str(v.get("suggestion") or "")
+            if hint.startswith(f"{seg}: "):
+                hint = hint[len(seg) + 2:]
+            card.set_advice(st, f"{st}{when}: {hint}".rstrip(": "),
+                            f"drift/slip monitor: {st}{when}, residual "
+                            f"{v.get('residual_deg')}\u00b0 (v{v.get('version')})\n"
+                            f"{v.get('suggestion') or ''}")
+
+    def show_notice(self, text: str, status: str = "busy") -> None:
+        """One line above the cards about a calibration job ("hold an N-pose still… 3", a
+        failure and why); `status` picks symbol and colour ("busy", "pass", "fail", ...)."""
+        symbol, colour = _ADVICE_STYLES.get(status, ("?", "#C8C8C8"))
+        self.notice.setText(f"{symbol} {text}")
+        self.notice.setToolTip(text)
+        self.notice.setStyleSheet(f"background: {colour}; color: #000000; border-radius: 3px;"
+                                  " padding: 3px 6px; font-weight: bold;")
+        self.notice_status = status
+        self.notice.setVisible(True)
+
+    def clear_notice(self) -> None:
+        self.notice.setVisible(False)
+        self.notice_status = None
+
+    def show_busy(self, text: str) -> None:
+        """`show_notice` with the busy style."""
+        self.show_notice(text, "busy")
 
     def ok_count(self) -> int:
         """Cards whose tracker is in state OK (and not stale)."""

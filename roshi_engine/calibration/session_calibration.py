@@ -105,6 +105,37 @@ class CalibrationOutcome:
         """Worst tracker status."""
         return self.result.status
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (no NaN: unknown values are null) for clients such as the studio:
+        `version, method, status, applies_from_utc_ns, path, export_path, notes, source,
+        thresholds {min_bone_samples, min_heading_samples}` and `trackers`, one dict per
+        tracker in id order: `tracker_id, segment, tag_id, status, reasons` (operator
+        sentences, worst first), `num_samples` (frames used for R_B_S), `num_heading_samples`,
+        `inlier_ratio, dispersion_deg, heading_deg, tilt_deg, heading_dispersion_deg`."""
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        th = self.result.thresholds
+        return {
+            "version": int(self.version), "method": self.method, "status": self.status,
+            "applies_from_utc_ns": int(self.applies_from_utc_ns), "path": str(self.path),
+            "export_path": None if self.export_path is None else str(self.export_path),
+            "notes": list(self.notes),
+            "source": json.loads(json.dumps(self.source, default=str)),
+            "thresholds": {"min_bone_samples": int(th.min_bone_samples),
+                           "min_heading_samples": int(th.min_heading_samples)},
+            "trackers": [{"tracker_id": int(tc.tracker_id), "segment": tc.segment,
+                          "tag_id": int(tc.tag_id), "status": tc.status,
+                          "reasons": list(tc.quality.reasons),
+                          "num_samples": int(tc.num_samples),
+                          "num_heading_samples": int(tc.num_heading_samples),
+                          "inlier_ratio": num(tc.inlier_ratio),
+                          "dispersion_deg": num(tc.dispersion_deg),
+                          "heading_deg": num(tc.heading_deg), "tilt_deg": num(tc.tilt_deg),
+                          "heading_dispersion_deg": num(tc.heading_dispersion_deg)}
+                         for tc in self.result.trackers.values()],
+        }
+
     def lines(self) -> list[str]:
         """Lines for the CLI: a header, one row per tracker (status and reason), the files."""
         out = [f"calibration v{self.version} ({self.method}): {self.status}, applies from "

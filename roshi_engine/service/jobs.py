@@ -45,14 +45,14 @@ def _calibrate(a: dict[str, Any], progress: Progress, cancelled: Cancelled) -> d
     progress(None, f"calibrating {a['session']}")
     method = None if a.get("method") in (None, "auto") else a["method"]
     out = calibrate_session(a["session"], method=method, from_t=a.get("from_t"))
-    return {"lines": out.lines()}
+    return {"lines": out.lines(), "outcome": out.to_dict()}
 
 
 def _check_calibration(a: dict[str, Any], progress: Progress, cancelled: Cancelled) -> dict[str, Any]:
     from roshi_engine.calibration.session_monitor import check_session_calibration
     progress(None, f"checking calibration of {a['session']}")
     report = check_session_calibration(a["session"])
-    return {"lines": report.lines(), "status": report.status}
+    return {"lines": report.lines(), "status": report.status, "report": report.to_json()}
 
 
 def _process(a: dict[str, Any], progress: Progress, cancelled: Cancelled) -> dict[str, Any]:
@@ -75,9 +75,12 @@ def _export(a: dict[str, Any], progress: Progress, cancelled: Cancelled) -> dict
 def _retarget(a: dict[str, Any], progress: Progress, cancelled: Cancelled) -> dict[str, Any]:
     from roshi_engine.export.retarget import retarget_session
     progress(None, f"retargeting {a['session']} to {a.get('robot', 'unitree_g1')}")
+    import inspect
+    extra = ({"progress": progress}
+             if "progress" in inspect.signature(retarget_session).parameters else {})
     res = retarget_session(a["session"], robot=a.get("robot", "unitree_g1"), out=a["out"],
                            fps=float(a.get("fps", 30.0)), robot_model=a.get("robot_model"),
-                           progress=progress)
+                           **extra)
     return _jsonable(res)
 
 
@@ -322,6 +325,13 @@ class JobManager:
             if nice:
                 try:
                     os.nice(nice)
+                except OSError:
+                    pass
+                # Linux autogroups: setsid() gave the worker a scheduling group of its own,
+                # in which its nice value weighs nothing against other groups; nice the group
+                try:
+                    with open("/proc/self/autogroup", "w") as f:
+                        f.write(str(nice))
                 except OSError:
                     pass
 

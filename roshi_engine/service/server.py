@@ -194,13 +194,36 @@ def _finite_status(s: TrackerStatus) -> TrackerStatus:
     return s
 
 
+def _pose_methods(session_dir: Path) -> list[str]:
+    """Methods with a saved result (`<session>/pose/<method>/pose.npz`), sorted."""
+    pose = session_dir / "pose"
+    try:
+        return sorted(p.name for p in pose.iterdir() if (p / "pose.npz").is_file())
+    except OSError:
+        return []
+
+
+def _calibrations(manifest: dict[str, Any]) -> list[dict[str, Any]]:
+    """The manifest's calibration versions {version, method, applies_from_utc_ns, status}."""
+    extra = manifest.get("extra") or {}
+    entries = extra.get("calibration") if isinstance(extra, dict) else None
+    out = []
+    for e in entries if isinstance(entries, list) else []:
+        if isinstance(e, dict) and isinstance(e.get("version"), int):
+            out.append({k: e.get(k) for k in ("version", "method", "applies_from_utc_ns",
+                                               "status")})
+    return sorted(out, key=lambda e: e["version"])
+
+
 def list_sessions(root: str | Path, recording_dir: Path | None = None) -> dict[str, Any]:
     """Session folders directly under `root` (those holding a session.json), newest first.
 
     Each entry: path, id, state, live (a recorder still holds it), recording (this engine is
     recording it), created_utc, started_utc_ns, stopped_utc_ns, duration_s (None until
     stopped), subject, notes, protocol, n_trackers, error (a one-line reason the manifest could
-    not be read, with the other keys None)."""
+    not be read, with the other keys None), pose_methods (the methods with a
+    `pose/<method>/pose.npz`, sorted) and calibrations (the manifest's calibration versions:
+    {version, method, applies_from_utc_ns, status}, in version order)."""
     from roshi_engine.session.manifest import MANIFEST_NAME, lock_is_live, read_manifest
 
     base = Path(root).expanduser()
@@ -217,7 +240,7 @@ def list_sessions(root: str | Path, recording_dir: Path | None = None) -> dict[s
                                  "created_utc": None, "started_utc_ns": None,
                                  "stopped_utc_ns": None, "duration_s": None, "subject": None,
                                  "notes": None, "protocol": None, "n_trackers": None,
-                                 "error": None}
+                                 "error": None, "pose_methods": [], "calibrations": []}
         try:
             man = read_manifest(child)
         except RoshiError as e:
@@ -230,7 +253,8 @@ def list_sessions(root: str | Path, recording_dir: Path | None = None) -> dict[s
                      duration_s=None if t1 is None else (t1 - t0) / 1e9,
                      subject=man["subject"], notes=man["notes"],
                      protocol=man["link"]["protocol"], n_trackers=len(man["trackers"]),
-                     live=man["state"] == "recording" and lock_is_live(child))
+                     live=man["state"] == "recording" and lock_is_live(child),
+                     pose_methods=_pose_methods(child), calibrations=_calibrations(man))
         entries.append(entry)
     entries.sort(key=lambda e: e["started_utc_ns"] or 0, reverse=True)
     return {"root": str(base), "sessions": entries}

@@ -48,17 +48,17 @@ _SKIP_DIRS = {"pose", "retarget", "sync", ".reserve"}
 def effective_markers(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Markers after applying `marker_edit` events in file order, sorted by time.
 
-    Each marker: {"t_utc_ns", "label", "source", "edited": bool}. An edit targets the first
+    Each marker is its `marker` event (t_utc_ns, kind, label, source, ...); an edited one has
+    the new label/time and `"edited": True`. An edit targets the first
     current marker with `target_t_utc_ns` (and `target_label`, when given)."""
     current: list[dict[str, Any]] = []
     for e in events:
         if e.get("kind") == "marker":
-            current.append({"t_utc_ns": int(e["t_utc_ns"]), "label": str(e.get("label", "")),
-                            "source": str(e.get("source", "")), "edited": False})
+            current.append(dict(e))
         elif e.get("kind") == "marker_edit":
             tt, tl = e.get("target_t_utc_ns"), e.get("target_label")
             for mk in current:
-                if mk["t_utc_ns"] == tt and (tl is None or mk["label"] == tl):
+                if mk["t_utc_ns"] == tt and (tl is None or mk.get("label") == tl):
                     if e.get("action") == "delete":
                         current.remove(mk)
                     else:

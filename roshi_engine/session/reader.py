@@ -373,7 +373,7 @@ class Session:
 
     def markers(self) -> list[dict[str, Any]]:
         """The markers (live and added after) with `marker_edit` events applied, sorted by time:
-        {"t_utc_ns", "label", "source", "edited"} (`session.edit.effective_markers`)."""
+        (`session.edit.effective_markers`)."""
         from roshi_engine.session.edit import effective_markers
         return effective_markers(self.events())
 

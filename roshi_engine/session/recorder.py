@@ -458,7 +458,23 @@ class SessionRecorder:
         self._stat_last_fsync = now
         self._n["fsyncs"] += 1
 
+    def _merge_disk_extra(self) -> None:
+        """Keep what others added to the manifest's `extra` during the take (a calibration
+        job run on the live take appends `extra.calibration`), before the final write."""
+        import json
+        try:
+            disk = json.loads((self.path / "session.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return
+        extra = disk.get("extra") if isinstance(disk, dict) else None
+        if isinstance(extra, dict):
+            mine = self._manifest.setdefault("extra", {})
+            for k, v in extra.items():
+                if k == "calibration" or k not in mine:
+                    mine[k] = v
+
     def _finish_manifest(self, stop_ns: int, reason: str) -> None:
+        self._merge_disk_extra()
         m = self._manifest
         m["trackers"] = {str(k): v for k, v in sorted(self._segments.items())}
         m["state"] = "closed"
@@ -517,6 +533,7 @@ class SessionRecorder:
                 synced = False
         if synced and self._files:
             try:
+                self._merge_disk_extra()
                 m = self._manifest
                 m["trackers"] = {str(k): v for k, v in sorted(self._segments.items())}
                 m["state"] = "closed"
