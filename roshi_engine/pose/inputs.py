@@ -28,7 +28,9 @@ the SLAM world, the head (CPF) trajectory and the floor, on the head trajectory'
 5. The grid is cut to the span from the first to the last frame where the head and at least
    one bone are valid.
 6. Floor: `floor.json` (`height_m`) beside the head trajectory (imports/aria, ...), else the
-   head-height fallback (`aria.floor.floor_from_head`, with the manifest's subject height).
+   head-height fallback: the head-height quantile minus the upright eye height of the skeleton
+   when it is measured (body estimator / SMPL-H), else `aria.floor.floor_from_head` with the
+   manifest's subject height (a population eye-height ratio).
 7. Skeleton: the one given; else, when the calibration take has a body estimate with 3D joints
    (`imports/roshi_reference/body_estimator.npz`: R_C_B and joints_C), the default skeleton refined
    from it (`estimator_skeleton`: bone offsets measured in the parent bone frames, median over
@@ -291,8 +293,16 @@ def _head(session: Path, rate_hz: float):
     return path, head
 
 
+def _skeleton_eye_height_m(sk: Skeleton) -> float:
+    """CPF height above the floor when the skeleton stands upright (rest pose, feet flat)."""
+    from roshi_engine.body.skeleton import pelvis_height_m, rest_joints
+    from roshi_engine.body.topology import HEAD
+    return float(pelvis_height_m(sk) + rest_joints(sk)[HEAD, 1] + sk.T_head_cpf[5])
+
+
 def _floor(session: Path, head_path: Path, head_z: np.ndarray,
-           subject_height_m: float | None) -> tuple[float, dict[str, Any]]:
+           subject_height_m: float | None, skeleton: Skeleton | None = None
+           ) -> tuple[float, dict[str, Any]]:
     from roshi_engine.aria.floor import floor_from_head
     fpath = head_path.parent / "floor.json"
     if fpath.is_file():
@@ -309,6 +319,12 @@ def _floor(session: Path, head_path: Path, head_z: np.ndarray,
     if z.size == 0:
         raise _missing(session, "has no valid head pose to place the floor", "import Aria/MPS "
                        "data with a valid trajectory")
+    if skeleton is not None and skeleton.source in ("estimator", "smplh", "fitted"):
+        # a measured body: its own upright eye height, not a population ratio
+        from roshi_engine.aria.floor import FloorConfig
+        eye = _skeleton_eye_height_m(skeleton)
+        h = float(np.quantile(z, FloorConfig().head_quantile) - eye)
+        return h, {"source": "head_height", "method": "head_height_skeleton", "eye_height_m": eye}
     est = floor_from_head(z, subject_height_m=subject_height_m)
     return est.height_m, {"source": "head_height", "method": est.method}
 
@@ -460,10 +476,10 @@ def load_pose_inputs(session_dir: str | Path, *, rate_hz: float = 30.0,
 
     subject_h = (sess.manifest.get("subject") or {}).get("height_m")
     subject_h = float(subject_h) if isinstance(subject_h, (int, float)) else None
-    floor_z, floor_info = _floor(session, head_path, T_world_cpf[head_valid, 6], subject_h)
     sk = skeleton if skeleton is not None else estimator_skeleton(session, subject_h)
     if sk is None:
         sk = default_skeleton(subject_h or 1.75)
+    floor_z, floor_info = _floor(session, head_path, T_world_cpf[head_valid, 6], subject_h, sk)
     info = {
         "imu_offset_ns": off,
         "heading": heading,
