@@ -79,7 +79,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Ctrl-C / SIGTERM close the window like its close button (settings saved, engine left
     # running); the timer lets Python run its signal handlers while Qt's loop waits.
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: window.close())
+        # deferred: a handler runs between two bytecodes of whatever slot is executing, and
+        # closing the window under that slot's feet would leave it on deleted widgets
+        signal.signal(sig, lambda *_: QTimer.singleShot(0, window.close))
     tick = QTimer()
     tick.timeout.connect(lambda: None)
     tick.start(200)

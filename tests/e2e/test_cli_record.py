@@ -101,12 +101,27 @@ def test_user_errors_are_one_line_exit_2(tmp_path, args):
 
 
 def test_demo_command_runs(tmp_path):
-    res = run_roshi("demo", "--duration", "3", "--out", str(tmp_path), timeout=90)
+    res = run_roshi("demo", "--duration", "3", "--out", str(tmp_path), "--no-pipeline", timeout=90)
     assert res.returncode == 0, res.stderr
     assert "9/9 trackers" in res.stdout
     (sess,) = [p for p in tmp_path.iterdir() if p.name.startswith("demo-")]
     samples = open_session(sess).samples()
     assert np.unique(samples.tracker_id).tolist() == list(range(1, 10))
+    assert "roshi studio" in res.stdout
+
+
+@pytest.mark.slow
+def test_demo_pipeline_runs_the_whole_chain(tmp_path, capsys):
+    """make demo's second half: synth → calibrate → process → export → score (no external data)."""
+    from roshi_engine.commands import _demo_method, demo_pipeline
+    s = demo_pipeline(tmp_path / "take", motion="walk", duration_s=6.0)
+    out = capsys.readouterr().out
+    method = _demo_method()
+    assert (s / "pose" / method / "pose.npz").is_file()
+    assert (s / "exports" / f"{method}.npz").is_file()
+    line = [ln for ln in out.splitlines() if "against the synthetic ground truth" in ln][0]
+    mpjpe = float(line.split("MPJPE ")[1].split(" cm")[0])
+    assert 0.0 < mpjpe < 15.0, line
 
 
 def test_status_once_prints_the_tracker_table(suit_factory):
