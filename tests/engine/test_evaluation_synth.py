@@ -354,3 +354,42 @@ def test_errors_are_one_line(tmp_path):
     with pytest.raises(InputFileError):
         synthesize_session(load_motion(motion_kind="walk", duration_s=0.5, config=cfg), busy, cfg)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]  # nothing left behind
+
+
+@needs_clip
+def test_oracle_imu_only_reconstruction_reaches_the_injected_noise(mocap_session):
+    """IMU-only bones with the TRUE calibration (tracked joints from the session's samples, the rest
+    from the ground truth), joints by FK on the ground truth's skeleton: JAE near the injected
+    orientation noise (0.5° RMS), far from what the uncalibrated samples give."""
+    from roshi_engine.body.fk import fk_numpy, global_to_local
+    from roshi_engine.body.skeleton import Skeleton
+    from roshi_engine.evaluation.metrics import jae_deg, mpjpe_cm
+    S, gt = mocap_session["session"], mocap_session["gt"]
+    sm = open_session(S).samples()
+    t0 = gt["metadata"]["t0_utc_ns"]
+    t_s = (sm.t_utc_ns - t0) / 1e9
+    t_gt = (gt["timestamps_ns"] - t0) / 1e9
+    scored_t = gt["timestamps_ns"] >= gt["calibration_end_ns"]
+    drift = np.asarray(gt["metadata"]["heading_drift_rad_per_s"])
+    sk = Skeleton.from_dict(gt["metadata"]["skeleton"])
+
+    def reconstruct(R_B_S: np.ndarray, R_Wi_W: np.ndarray) -> np.ndarray:
+        R = _gt_bones(gt).copy()
+        for i in range(9):
+            m = sm.tracker_id == i + 1
+            k = np.clip(np.searchsorted(t_s[m], t_gt), 0, m.sum() - 1)  # nearest later sample
+            Ri = quat_to_matrix(sm.quat_wxyz[m][k])
+            R_Wi_W_t = quat_to_matrix(yaw_quat(drift[i] * t_gt)) @ R_Wi_W[i]
+            R[:, SEGMENT_JOINTS[i]] = np.swapaxes(R_Wi_W_t, -1, -2) @ Ri @ R_B_S[i].T
+        root, loc = global_to_local(R)
+        J, _ = fk_numpy(root, gt["joints_world"][:, 0], loc, sk.offsets_m)
+        return J
+
+    J_ok = reconstruct(gt["R_B_S"], gt["R_Wi_W"])
+    mask = gt["scored_joints"]
+    jae = jae_deg(J_ok[scored_t], gt["joints_world"][scored_t], mask)
+    assert 0.0 < jae < 3.0, jae
+    assert mpjpe_cm(J_ok[scored_t], gt["joints_world"][scored_t], mask) < 3.0
+    eye = np.broadcast_to(np.eye(3), (9, 3, 3))
+    J_bad = reconstruct(eye, eye)
+    assert jae_deg(J_bad[scored_t], gt["joints_world"][scored_t], mask) > 3 * jae + 5.0
