@@ -191,6 +191,11 @@ class MainWindow(QMainWindow):
         self.tabs.setFocus()  # not a text field: Space and M work from the start
         if not bridge.started:
             bridge.start()
+        # the widgets, Qt wrappers and imported modules live as long as the window: keep them out
+        # of the cyclic GC's generations, so a collection never walks them (event-loop stalls)
+        import gc
+        gc.collect()
+        gc.freeze()
 
     # -- actions ------------------------------------------------------------------------------
     def _make_actions(self) -> None:

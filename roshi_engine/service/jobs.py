@@ -334,6 +334,13 @@ class JobManager:
                         f.write(str(nice))
                 except OSError:
                     pass
+                # SCHED_IDLE (Linux): the worker gets CPU only when capture, the engine and the
+                # studio leave it idle, so a long process job never delays a sample or a repaint
+                if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
+                    try:
+                        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+                    except OSError:
+                        pass
 
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 2) - 1)))
