@@ -155,9 +155,11 @@ class GuidanceWeights:
 
 EGOALLO_WEIGHTS = GuidanceWeights()
 """`egoallo`: EgoAllo's foot/smoothness terms (+ floor), no IMU."""
-ROSHI_WEIGHTS = GuidanceWeights(imu_local=6.0, imu_chain=4.0, imu_delta=6.0, imu_pelvis=3.0,
-                                imu_thigh=3.0)
-"""`roshi`: EgoAllo's terms plus the IMU terms."""
+ROSHI_WEIGHTS = GuidanceWeights(imu_local=6.0, imu_chain=4.0, imu_delta=6.0, imu_pelvis=10.0,
+                                imu_thigh=3.0, prior_pos=1.0)
+"""`roshi`: EgoAllo's terms plus the IMU terms. imu_pelvis 10 and prior_pos 1 (the denoiser's
+hip/spine positions weigh less than the pelvis IMU) were chosen on the benchmark's dev-mini split:
+5.6 cm / 4.3° with imu_pelvis 3, prior_pos 5 → 4.2 cm / 4.0° (docs/benchmarks.md)."""
 
 
 @dataclass(frozen=True)
