@@ -372,7 +372,8 @@ def _add_pose_parsers(sub) -> None:
     p.add_argument("--force", action="store_true",
                    help="process again even when inputs and parameters are unchanged")
     p.add_argument("--json", action="store_true", help="print one JSON summary as the last line")
-    p = sub.add_parser("export", help="export a session's pose result (npz, ...)")
+    p = sub.add_parser("export", help="export a session's body motion (npz, amass, bvh, csv, mcap, "
+                       "robot-episode)")
     p.add_argument("session", metavar="SESSION")
     p.add_argument("--format", required=True, choices=sorted(FORMATS))
     p.add_argument("--out", default=None, metavar="FILE",
